@@ -6,7 +6,18 @@ one model cannot describe a titration curve. :func:`identify_gain_schedule` repe
 plant through the runner: for each input level it brings the plant there, lets it settle, applies
 a small step (either direction), and identifies a model from the step with a registered method
 (``two-point`` by default, the thesis's first table). :func:`interpolate_schedule` gives the model
-between operating points, e.g. for a gain-scheduled controller.
+between operating points, e.g. for a gain-scheduled controller, and :func:`local_tuning` the PI
+settings of each point (SIMC by default: Kc ∝ 1/K keeps the loop gain the same at every level,
+the point of gain scheduling).
+
+Recording: each level's run can be written to a session through ``sink_for_point`` as two
+experiments, cut where the identification cuts it. The *approach* (the input moved from the
+operating input to the level at t = 0 and held) and the *step window* (a short baseline at the
+level, then the step, times from the window's start): the window is exactly the data the method
+saw, so re-identifying the stored experiment (the session browser) gives the same model. One
+record of the whole run would not: a step method takes its baseline as the mean of everything
+before the step, and there the approach's transient would bias it by a large part of the step's
+response.
 
 Each identified gain is the chord gain Δy/Δu of the step, so it belongs to the middle of the step,
 not to its start; the entries record both and interpolation uses the middle.
@@ -22,7 +33,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,7 +44,7 @@ from engine.errors import IdentificationError, TdidValueError
 from engine.experiments import StepExperiment
 from engine.identification.base import identify
 from engine.models import FOPDT
-from engine.plant import Clock, Plant, SimulatedClock
+from engine.plant import Clock, Plant, SampleSink, SimulatedClock
 from engine.runner import run_experiment
 from engine.specs import parse_spec
 
@@ -53,6 +64,8 @@ class ScheduleEntry:
         fit_percent: the method's fit on the step (nrmse %).
         warnings: the method's warnings.
         model: the identified model as a dict.
+        result: the whole identification result (``IdentificationResult.as_dict()``), the form
+            a session stores with :meth:`sessions.Session.save_model`.
     """
 
     input_level: float
@@ -65,6 +78,7 @@ class ScheduleEntry:
     fit_percent: float
     warnings: tuple[str, ...]
     model: dict[str, Any]
+    result: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def ratio(self) -> float:
@@ -136,6 +150,159 @@ class GainSchedule:
         }
 
 
+#: A caller's recorders for one operating point: called with (level, step) before its run, it
+#: returns the sinks of the approach and of the step window (either may be None: not recorded).
+PointSinks = Callable[[float, float], tuple[SampleSink | None, SampleSink | None]]
+
+
+def _first_sample_at(time: float, h: float) -> int:
+    """The first k with k·h ≥ time − 1e-9: the runner times sample k at exactly k·h."""
+    k = max(0, math.ceil(time / h))
+    while k > 0 and (k - 1) * h >= time - 1e-9:
+        k -= 1
+    while k * h < time - 1e-9:
+        k += 1
+    return k
+
+
+@dataclass(frozen=True)
+class LevelWindow:
+    """Where one level's run is cut for the method: a short baseline at the level, then the step.
+
+    The baseline is the last quarter of the settling time but at most a fifth of the record:
+    long enough to average the noise, short enough to hold only the settled plant.
+
+    Attributes:
+        first: index of the first sample of the window (the baseline's start).
+        step: index of the sample at which the step is applied.
+        sample_period: h, seconds (sample k is at k·h from the run's start).
+    """
+
+    first: int
+    step: int
+    sample_period: float
+
+    @classmethod
+    def of(cls, settle: float, record: float, sample_period: float) -> LevelWindow:
+        """The window of a run that settles ``settle`` s and records ``record`` s after it."""
+        baseline = min(0.25 * settle, 0.2 * record)
+        return cls(
+            first=_first_sample_at(settle - baseline, sample_period),
+            step=_first_sample_at(settle, sample_period),
+            sample_period=sample_period,
+        )
+
+    @property
+    def start_time(self) -> float:
+        """Run time of the window's first sample, s."""
+        return self.first * self.sample_period
+
+    @property
+    def step_start(self) -> float:
+        """Time of the step from the window's first sample, s (the window's step spec)."""
+        return self.step * self.sample_period - self.start_time
+
+    def step_spec(self, amplitude: float) -> str:
+        """The experiment spec of the window: a step of ``amplitude`` at :attr:`step_start`."""
+        return f"step:amplitude={amplitude!r},start={self.step_start!r}"
+
+
+class _LevelSinks:
+    """Record one level's run as two experiments, cut at the :class:`LevelWindow`.
+
+    The approach (samples before the window) is stored as what it was: a step from the
+    operating input to the level at t = 0 (``data`` when the level is the operating input).
+    The window is stored with times from its first sample, its step spec and the level as its
+    initial input, so the stored experiment is the method's input sample for sample. A run that
+    ends in the approach (abort, trip, fault) ends the approach record with that status and
+    creates no window record.
+    """
+
+    def __init__(
+        self,
+        approach: SampleSink | None,
+        window_sink: SampleSink | None,
+        *,
+        level: float,
+        amplitude: float,
+        settle: float,
+        record: float,
+        window: LevelWindow,
+    ) -> None:
+        self._approach = approach
+        self._window_sink = window_sink
+        self._window = window
+        self._point = {
+            "level": level,
+            "step": amplitude,
+            "settle": settle,
+            "record": record,
+            "window_start": window.start_time,
+        }
+        self._meta: dict[str, Any] = {}
+        self._current: SampleSink | None = None
+        self._in_window = False
+        self._t0 = 0.0
+
+    def begin(self, meta: dict[str, Any]) -> None:
+        self._meta = dict(meta)
+        if self._window.first == 0:
+            self._open_window(0.0)
+            return
+        level = float(self._point["level"])
+        operating = float(meta.get("initial_input", level))
+        move = level - operating
+        spec = f"step:amplitude={move!r},start=0.0" if move != 0.0 else "data"
+        self._current = self._approach
+        if self._approach is not None:
+            self._approach.begin(
+                {
+                    **self._meta,
+                    "experiment": spec,
+                    "experiment_kind": "step" if move != 0.0 else "data",
+                    "duration": (self._window.first - 1) * self._window.sample_period,
+                    "schedule": {**self._point, "part": "approach"},
+                }
+            )
+
+    def _open_window(self, t: float) -> None:
+        if self._current is not None:
+            self._current.end("completed", None)
+        self._in_window = True
+        self._t0 = t
+        self._current = self._window_sink
+        if self._window_sink is None:
+            return
+        duration = float(self._meta.get("duration", t)) - t
+        self._window_sink.begin(
+            {
+                **self._meta,
+                "experiment": self._window.step_spec(float(self._point["step"])),
+                "experiment_kind": "step",
+                "initial_input": self._point["level"],
+                "duration": duration,
+                "schedule": {**self._point, "part": "step"},
+            }
+        )
+
+    def record(self, t: float, r: float, u: float, y: float) -> None:
+        if not self._in_window and t >= self._window.start_time - 1e-9:
+            self._open_window(t)
+        if self._current is not None:
+            # The same subtraction as the cut of the run for the method: identical times.
+            self._current.record(t - self._t0 if self._in_window else t, r, u, y)
+
+    def event(self, kind: str, message: str) -> None:
+        forward = getattr(self._current, "event", None)
+        if callable(forward):
+            forward(kind, message)
+
+    def end(self, status: str, reason: str | None) -> None:
+        if self._current is not None:
+            self._current.end(status, reason)
+        self._current = None
+
+
 class _LevelStepExperiment(StepExperiment):
     """Hold the input at ``level`` (absolute) until ``start``, then at level + amplitude."""
 
@@ -160,6 +327,7 @@ def identify_gain_schedule(
     both_directions: bool = False,
     clock: Clock | None = None,
     cancel: threading.Event | None = None,
+    sink_for_point: PointSinks | None = None,
 ) -> GainSchedule:
     """Identify a local model at each input level by a small step, through the runner.
 
@@ -181,6 +349,8 @@ def identify_gain_schedule(
         clock: time source (default simulated for simulated plants, real time otherwise).
         cancel: set it (any thread) to stop: the level running ends within one sample with the
             plant at its safe input, and no further level is started.
+        sink_for_point: recorders of each point's run, as it goes (see :class:`_LevelSinks`:
+            the approach and the step window as two experiments).
 
     Returns:
         The :class:`GainSchedule`; points where the method failed are listed in ``failures``.
@@ -211,7 +381,10 @@ def identify_gain_schedule(
         for amplitude in steps:
             if cancel is not None and cancel.is_set():
                 break
-            data = _run_level_step(plant, float(level), amplitude, settle, record, h, clock, cancel)
+            sinks = None if sink_for_point is None else sink_for_point(float(level), amplitude)
+            data = _run_level_step(
+                plant, float(level), amplitude, settle, record, h, clock, cancel, sinks
+            )
             try:
                 result = identify(method, data, options)
             except IdentificationError as error:
@@ -244,6 +417,7 @@ def identify_gain_schedule(
                     fit_percent=result.fit.nrmse_percent,
                     warnings=tuple(warnings),
                     model=params,
+                    result=result.as_dict(),
                 )
             )
     return GainSchedule(method=method, entries=tuple(entries), failures=tuple(failures))
@@ -258,9 +432,24 @@ def _run_level_step(
     h: float,
     clock: Clock | None,
     cancel: threading.Event | None = None,
+    sinks: tuple[SampleSink | None, SampleSink | None] | None = None,
 ) -> ExperimentData:
     """One settle-then-step run, cut to a short baseline plus the step response."""
     experiment = _LevelStepExperiment(level, amplitude, settle)
+    window = LevelWindow.of(settle, record, h)
+    sink = (
+        None
+        if sinks is None
+        else _LevelSinks(
+            sinks[0],
+            sinks[1],
+            level=level,
+            amplitude=amplitude,
+            settle=settle,
+            record=record,
+            window=window,
+        )
+    )
     plant.open(h)
     try:
         run = run_experiment(
@@ -272,22 +461,19 @@ def _run_level_step(
             if clock is not None
             else (SimulatedClock() if plant.info.simulated else None),
             cancel=cancel,
+            sink=sink,
         )
     finally:
         plant.close()
     if not run.completed:
         raise TdidValueError(f"the run at input {level:g} stopped early: {run.reason}")
-    baseline = min(0.25 * settle, 0.2 * record)
-    first = int(np.searchsorted(run.t, settle - baseline - 1e-9))
-    t = run.t[first:] - run.t[first]
-    start = float(run.t[int(np.searchsorted(run.t, settle - 1e-9))] - run.t[first])
-    step_experiment = StepExperiment(parse_spec(f"step:amplitude={amplitude!r},start={start!r}"))
+    first = window.first
     return ExperimentData(
-        t=np.asarray(t, dtype=float),
+        t=np.asarray(run.t[first:] - run.t[first], dtype=float),
         r=run.r[first:],
         u=run.u[first:],
         y=run.y[first:],
-        experiment=step_experiment,
+        experiment=StepExperiment(parse_spec(window.step_spec(amplitude))),
         initial_input=level,
     )
 
@@ -328,3 +514,49 @@ def interpolate_schedule(schedule: GainSchedule, value: float, *, by: str = "inp
     return FOPDT(
         K=K, tau=float(np.interp(value, axis, taus)), d=float(np.interp(value, axis, delays))
     )
+
+
+#: The rule :func:`local_tuning` uses by default: SIMC PI (Skogestad 2003), Kc = τ/(K(τc + d)),
+#: Ti = min(τ, 4(τc + d)), τc = d. It holds for any d/τ (no validity range to leave as the pH
+#: rig's d/τ changes along the titration curve) and gives Ms ≈ 1.6 at every point.
+DEFAULT_TUNING_RULE = "simc-pi"
+
+
+def local_tuning(entry: ScheduleEntry, rule: str = DEFAULT_TUNING_RULE) -> dict[str, Any]:
+    """The controller settings of one operating point by a registered FOPDT tuning rule.
+
+    Args:
+        entry: an identified operating point (its K, τ, d).
+        rule: a registered rule id for FOPDT models.
+
+    Returns:
+        ``rule``, ``controller``, ``Kc`` (input units per output unit), ``Ti`` and ``Td`` (s,
+        ideal form; ``Ti`` None for P, ``Td`` 0 for PI), ``applicable`` and the rule's
+        ``warnings``.
+
+    Raises:
+        TuningError: unknown rule, a rule for another model, or a model it cannot tune (e.g. a
+            negative gain for a rule that needs a positive one).
+    """
+    from engine.errors import TuningError
+    from engine.tuning import build_suggestion, load_all
+
+    rules = load_all()
+    info = rules.get(rule)
+    if info is None:
+        raise TuningError(f"unknown tuning rule {rule!r}")
+    if info.model != "fopdt":
+        raise TuningError(f"rule {rule} is for {info.model} models; a schedule has FOPDT ones")
+    model = FOPDT(K=entry.K, tau=entry.tau, d=entry.d)
+    suggestion = build_suggestion(info, model, ratio=entry.ratio)
+    # PIDSettings refuses a non-finite Kc, Ti or Td itself: no NaN reaches the table.
+    settings = suggestion.settings
+    return {
+        "rule": rule,
+        "controller": info.controller,
+        "Kc": settings.Kc,
+        "Ti": settings.Ti,
+        "Td": settings.Td,
+        "applicable": suggestion.applicable,
+        "warnings": list(suggestion.warnings),
+    }
