@@ -3,6 +3,8 @@
 from sessions.store import (
     ExperimentRecord,
     ModelRecord,
+    SchedulePointRecord,
+    ScheduleRecord,
     Session,
     SessionError,
     SessionRecorder,
@@ -14,6 +16,8 @@ from sessions.store import (
 __all__ = [
     "ExperimentRecord",
     "ModelRecord",
+    "SchedulePointRecord",
+    "ScheduleRecord",
     "Session",
     "SessionError",
     "SessionRecorder",

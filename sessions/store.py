@@ -8,6 +8,11 @@ WAL journal makes every committed transaction survive the death of the writing p
 
 Opening a file that is not a tdid session (or is damaged) raises :class:`SessionError` with a
 one-line message, never a raw ``sqlite3`` exception.
+
+Schema versions: 1 has experiments, samples, models, tunings and events; 2 adds ``schedules`` and
+``schedule_points``. A version-1 file opens as it is (it reads as holding no schedule) and is
+upgraded in place, by creating the two tables, only when a schedule is first written to it; a
+file of a newer version than this code knows is refused.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from engine.errors import TdidValueError
 FloatArray = NDArray[np.float64]
 
 FORMAT_NAME = "tdid-session"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: Longest time samples may wait in memory before they are committed, seconds.
 COMMIT_INTERVAL = 0.5
 
@@ -84,7 +89,30 @@ CREATE TABLE IF NOT EXISTS events (
     kind TEXT NOT NULL,
     message TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS schedules (
+    id INTEGER PRIMARY KEY,
+    method TEXT NOT NULL,
+    plant_spec TEXT NOT NULL,
+    plan_json TEXT NOT NULL DEFAULT '{}',
+    started_at TEXT NOT NULL,
+    stopped_at TEXT,
+    status TEXT NOT NULL DEFAULT 'running'
+);
+CREATE TABLE IF NOT EXISTS schedule_points (
+    id INTEGER PRIMARY KEY,
+    schedule_id INTEGER NOT NULL REFERENCES schedules(id),
+    input_level REAL NOT NULL,
+    step REAL NOT NULL,
+    experiment_id INTEGER REFERENCES experiments(id),
+    approach_experiment_id INTEGER REFERENCES experiments(id),
+    model_id INTEGER REFERENCES models(id),
+    entry_json TEXT,
+    failure TEXT,
+    tuning_json TEXT
+);
 """
+#: The tables schema version 2 added (created in a version-1 file at its first schedule).
+SCHEDULE_TABLES = ("schedules", "schedule_points")
 
 
 class SessionError(TdidValueError):
@@ -172,6 +200,75 @@ class TuningRecord:
     settings: dict[str, Any]
     chosen_at: str
     note: str | None
+
+
+@dataclass(frozen=True)
+class SchedulePointRecord:
+    """One operating point of a stored gain schedule.
+
+    Attributes:
+        id: the point's row id.
+        schedule_id: the schedule it belongs to.
+        input_level: input the plant was held at before the step (input units).
+        step: the signed input step (input units).
+        experiment_id: the step window's experiment (the data the model came from), or None
+            when the run stopped before the window.
+        approach_experiment_id: the experiment of the move to the level, or None.
+        model_id: the model identified there, or None when the method failed.
+        entry: the local model's row (``engine.gain_schedule.ScheduleEntry.as_dict()``: K, tau,
+            d, ratio, fit_percent, output_level, warnings, ...), or None when it failed.
+        failure: why no model was identified there, or None.
+        tuning: a controller tuning for this point, when one was chosen or computed.
+    """
+
+    id: int
+    schedule_id: int
+    input_level: float
+    step: float
+    experiment_id: int | None
+    approach_experiment_id: int | None
+    model_id: int | None
+    entry: dict[str, Any] | None
+    failure: str | None
+    tuning: dict[str, Any] | None
+
+
+@dataclass(frozen=True)
+class ScheduleRecord:
+    """A gain schedule stored in a session, with its operating points in the order run.
+
+    Attributes:
+        id: the schedule's row id.
+        method: the identification method used at every point.
+        plant_spec: the plant's spec.
+        plan: what was asked (levels, step, settle, record, both directions, ...).
+        started_at: when it started (ISO 8601, UTC).
+        stopped_at: when it ended, or None when the process died while it ran.
+        status: ``running`` (or interrupted), ``completed``, ``stopped`` or ``failed``.
+        points: the operating points recorded so far.
+    """
+
+    id: int
+    method: str
+    plant_spec: str
+    plan: dict[str, Any]
+    started_at: str
+    stopped_at: str | None
+    status: str
+    points: list[SchedulePointRecord]
+
+    @property
+    def entries(self) -> list[SchedulePointRecord]:
+        """The points that gave a model, sorted by operating level then step (the table)."""
+        return sorted(
+            (point for point in self.points if point.entry is not None),
+            key=lambda point: (point.input_level, point.step),
+        )
+
+    @property
+    def failures(self) -> list[SchedulePointRecord]:
+        """The points where no model was identified."""
+        return [point for point in self.points if point.entry is None]
 
 
 class Session:
@@ -381,6 +478,107 @@ class Session:
         assert cursor.lastrowid is not None
         return int(cursor.lastrowid)
 
+    def start_schedule(self, method: str, plant_spec: str, plan: dict[str, Any]) -> int:
+        """Record that a gain schedule starts; its points follow with :meth:`add_schedule_point`.
+
+        Args:
+            method: identification method id used at every point.
+            plant_spec: the plant's spec.
+            plan: the request (levels, step, settle, record, ...), JSON-safe.
+
+        Returns:
+            The schedule's id.
+        """
+        self._ensure_schedule_tables()
+        with _transaction(self._connection):
+            cursor = self._connection.execute(
+                "INSERT INTO schedules(method, plant_spec, plan_json, started_at)"
+                " VALUES (?, ?, ?, ?)",
+                (method, plant_spec, json.dumps(plan, default=_json_default), _now()),
+            )
+        assert cursor.lastrowid is not None
+        return int(cursor.lastrowid)
+
+    def add_schedule_point(
+        self,
+        schedule_id: int,
+        *,
+        input_level: float,
+        step: float,
+        experiment_id: int | None = None,
+        approach_experiment_id: int | None = None,
+        model_id: int | None = None,
+        entry: dict[str, Any] | None = None,
+        failure: str | None = None,
+        tuning: dict[str, Any] | None = None,
+    ) -> int:
+        """Record one operating point of a schedule as soon as it is identified (or failed).
+
+        Args:
+            schedule_id: from :meth:`start_schedule`.
+            input_level: the level (input units).
+            step: the signed step (input units).
+            experiment_id: the step window's experiment.
+            approach_experiment_id: the experiment of the move to the level.
+            model_id: the model saved with :meth:`save_model`.
+            entry: the local model's row (``ScheduleEntry.as_dict()``); None when it failed.
+            failure: why the point gave no model.
+            tuning: a controller tuning for this point.
+
+        Raises:
+            SessionError: neither an entry nor a failure, or an unknown schedule.
+        """
+        if (entry is None) == (failure is None):
+            raise SessionError("a schedule point has either a model entry or a failure")
+        self._ensure_schedule_tables()
+        try:
+            with _transaction(self._connection):
+                cursor = self._connection.execute(
+                    "INSERT INTO schedule_points(schedule_id, input_level, step, experiment_id,"
+                    " approach_experiment_id, model_id, entry_json, failure, tuning_json)"
+                    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        schedule_id,
+                        float(input_level),
+                        float(step),
+                        experiment_id,
+                        approach_experiment_id,
+                        model_id,
+                        None if entry is None else json.dumps(entry, default=_json_default),
+                        failure,
+                        None if tuning is None else json.dumps(tuning, default=_json_default),
+                    ),
+                )
+        except sqlite3.IntegrityError as error:
+            raise SessionError(f"cannot record the schedule point: {error}") from None
+        assert cursor.lastrowid is not None
+        return int(cursor.lastrowid)
+
+    def finish_schedule(self, schedule_id: int, status: str) -> None:
+        """Record how a schedule ended: ``completed``, ``stopped`` (operator) or ``failed``."""
+        self._ensure_schedule_tables()
+        with _transaction(self._connection):
+            self._connection.execute(
+                "UPDATE schedules SET status = ?, stopped_at = ? WHERE id = ?",
+                (status, _now(), schedule_id),
+            )
+
+    def _ensure_schedule_tables(self) -> None:
+        """Upgrade a version-1 file in place: create the schedule tables, raise the version."""
+        if all(self._has_table(name) for name in SCHEDULE_TABLES):
+            return
+        with _transaction(self._connection):
+            for statement in SCHEMA.split(";"):
+                if statement.strip():
+                    self._connection.execute(statement)
+            self._connection.execute(
+                "UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),)
+            )
+
+    def _has_table(self, name: str) -> bool:
+        rows = self._query("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,))
+        return bool(rows)
+
     # -- reading -----------------------------------------------------------------------------
     def experiments(self) -> list[ExperimentRecord]:
         """All experiments, oldest first, with their sample counts."""
@@ -452,6 +650,59 @@ class Session:
             "SELECT id, model_id, rule_id, settings_json, chosen_at, note FROM tunings ORDER BY id"
         )
         return [TuningRecord(r[0], r[1], r[2], json.loads(r[3]), r[4], r[5]) for r in rows]
+
+    def schedules(self) -> list[ScheduleRecord]:
+        """Stored gain schedules, oldest first, each with its points (none in a version-1 file)."""
+        if not all(self._has_table(name) for name in SCHEDULE_TABLES):
+            return []
+        points: dict[int, list[SchedulePointRecord]] = {}
+        for row in self._query(
+            "SELECT id, schedule_id, input_level, step, experiment_id, approach_experiment_id,"
+            " model_id, entry_json, failure, tuning_json FROM schedule_points ORDER BY id"
+        ):
+            points.setdefault(row[1], []).append(
+                SchedulePointRecord(
+                    id=row[0],
+                    schedule_id=row[1],
+                    input_level=row[2],
+                    step=row[3],
+                    experiment_id=row[4],
+                    approach_experiment_id=row[5],
+                    model_id=row[6],
+                    entry=None if row[7] is None else json.loads(row[7]),
+                    failure=row[8],
+                    tuning=None if row[9] is None else json.loads(row[9]),
+                )
+            )
+        return [
+            ScheduleRecord(
+                id=row[0],
+                method=row[1],
+                plant_spec=row[2],
+                plan=json.loads(row[3] or "{}"),
+                started_at=row[4],
+                stopped_at=row[5],
+                status=row[6],
+                points=points.get(row[0], []),
+            )
+            for row in self._query(
+                "SELECT id, method, plant_spec, plan_json, started_at, stopped_at, status"
+                " FROM schedules ORDER BY id"
+            )
+        ]
+
+    def schedule(self, schedule_id: int) -> ScheduleRecord:
+        """One stored gain schedule.
+
+        Raises:
+            SessionError: no such schedule.
+        """
+        stored = self.schedules()
+        for record in stored:
+            if record.id == schedule_id:
+                return record
+        ids = ", ".join(str(r.id) for r in stored) or "none"
+        raise SessionError(f"{self.path} has no gain schedule {schedule_id} (it has: {ids})")
 
     def events(self, experiment_id: int | None = None) -> list[tuple[str, str, str]]:
         """(time, kind, message) of recorded events."""
