@@ -2,9 +2,11 @@
 
 The report lists the plant, each experiment (spec, status, duration, a plot of r, u and y), each
 model identified from it with its fit figures and warnings (with the model's response overlaid on
-the data for open-loop experiments), and the tunings chosen with the operator's note. The SVG is
-written by hand (a few polylines and labels), so a report needs no plotting library and opens in
-any browser, offline.
+the data for open-loop experiments), each gain schedule as the table of its operating points
+(Kealy 2003, Tables 2.3–2.5: level, local K, τ, d, d/τ, fit, the point's PI settings, and the
+experiment and model each row came from), and the tunings chosen with the operator's note. The
+SVG is written by hand (a few polylines and labels), so a report needs no plotting library and
+opens in any browser, offline.
 """
 
 from __future__ import annotations
@@ -22,7 +24,14 @@ from numpy.typing import NDArray
 from engine.errors import TdidValueError
 from engine.models import model_from_dict
 from engine.simulation import simulate
-from sessions.store import ExperimentRecord, ModelRecord, Session, StoredSamples
+from sessions.store import (
+    ExperimentRecord,
+    ModelRecord,
+    SchedulePointRecord,
+    ScheduleRecord,
+    Session,
+    StoredSamples,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -139,6 +148,94 @@ def _model_line(model: dict[str, Any]) -> str:
     )
 
 
+#: Columns of a gain-schedule table in the report (like Kealy 2003, Tables 2.3–2.5).
+SCHEDULE_COLUMNS = (
+    "u",
+    "step",
+    "y before",
+    "K",
+    "τ s",
+    "d s",
+    "d/τ",
+    "fit %",
+    "Kc",
+    "Ti s",
+    "experiment",
+    "model",
+    "warnings",
+)
+
+
+def _number(value: Any, digits: int = 4) -> str:
+    if isinstance(value, int | float) and math.isfinite(value):
+        return f"{value:.{digits}g}"
+    return "-"
+
+
+def schedule_rows(schedule: ScheduleRecord) -> list[list[str]]:
+    """The cells of a stored schedule's table: identified points by level, then failures."""
+    rows: list[list[str]] = []
+    for point in schedule.entries:
+        entry = point.entry or {}
+        tuning = point.tuning or {}
+        rows.append(
+            [
+                _number(point.input_level),
+                _number(point.step, 3),
+                _number(entry.get("output_level")),
+                _number(entry.get("K")),
+                _number(entry.get("tau")),
+                _number(entry.get("d")),
+                _number(entry.get("ratio"), 3),
+                _number(entry.get("fit_percent"), 3),
+                _number(tuning.get("Kc"), 3),
+                _number(tuning.get("Ti"), 3),
+                _reference(point.experiment_id),
+                _reference(point.model_id),
+                "; ".join(entry.get("warnings", [])) or "-",
+            ]
+        )
+    for point in schedule.failures:
+        rows.append(
+            [
+                _number(point.input_level),
+                _number(point.step, 3),
+                *(["-"] * 8),
+                _reference(point.experiment_id),
+                "-",
+                f"failed: {point.failure}",
+            ]
+        )
+    return rows
+
+
+def _reference(identifier: int | None) -> str:
+    return "-" if identifier is None else str(identifier)
+
+
+def schedule_summary(schedule: ScheduleRecord) -> str:
+    """One sentence: how the schedule was run and how it ended."""
+    plan = schedule.plan
+    levels = " ".join(_number(level) for level in plan.get("levels", []))
+    both = ", both directions" if plan.get("both_directions") else ""
+    stopped = schedule.stopped_at or "never (interrupted)"
+    tuning = _tuning_rule(schedule.points)
+    return (
+        f"{schedule.method} on {schedule.plant_spec}: levels {levels or '-'}, step"
+        f" {_number(plan.get('step'), 3)}{both}, settle {_number(plan.get('settle'))} s, record"
+        f" {_number(plan.get('record'))} s; started {schedule.started_at}, ended {stopped},"
+        f" status {schedule.status}; {len(schedule.entries)} model(s),"
+        f" {len(schedule.failures)} failed." + (f" Kc and Ti by {tuning} (PI)." if tuning else "")
+    )
+
+
+def _tuning_rule(points: Sequence[SchedulePointRecord]) -> str | None:
+    for point in points:
+        if point.tuning and point.tuning.get("rule"):
+            return str(point.tuning["rule"])
+    return None
+
+
 def markdown_report(session: Session) -> str:
     """The report as Markdown (tables and text; plots only in the HTML form)."""
     lines = [f"# tdid session report: {session.path.name}", ""]
@@ -172,6 +269,13 @@ def markdown_report(session: Session) -> str:
                     f"{_model_line(result.get('model', {}))} | {fit_text} | {warnings} |"
                 )
             lines.append("")
+    for schedule in session.schedules():
+        lines += [f"## Gain schedule {schedule.id}", "", schedule_summary(schedule), ""]
+        lines.append("| " + " | ".join(SCHEDULE_COLUMNS) + " |")
+        lines.append("|" + "---|" * len(SCHEDULE_COLUMNS))
+        for row in schedule_rows(schedule):
+            lines.append("| " + " | ".join(cell.replace("|", "/") for cell in row) + " |")
+        lines.append("")
     tunings = session.tunings()
     if tunings:
         lines += ["## Tuning chosen", "", "| rule | settings | model | why |", "|---|---|---|---|"]
@@ -223,6 +327,15 @@ def html_report(session: Session) -> str:
                         ],
                     )
                 )
+    for schedule in session.schedules():
+        body.append(f"<h2>Gain schedule {schedule.id}</h2>")
+        body.append(f"<p>{html.escape(schedule_summary(schedule))}</p>")
+        header = "".join(f"<th>{html.escape(name)}</th>" for name in SCHEDULE_COLUMNS)
+        body.append(f"<table class='schedule'><tr>{header}</tr>")
+        for row in schedule_rows(schedule):
+            cells = "".join(f"<td>{html.escape(cell)}</td>" for cell in row)
+            body.append(f"<tr>{cells}</tr>")
+        body.append("</table>")
     tunings = session.tunings()
     if tunings:
         body.append(

@@ -205,12 +205,14 @@ class TdidApp(App[int]):
 
     # -- leaving -------------------------------------------------------------------------------
     def running_screens(self) -> list[Any]:
-        """Screens driving the plant in a thread (a run, the iterative loop): each has a
-        ``cancel`` and a ``finished`` event."""
+        """Screens driving the plant in a thread (a run, the iterative loop, the gain
+        schedule): each has a ``cancel`` and a ``finished`` event."""
         from tdid_tui.screens.iteration import IterationScreen
         from tdid_tui.screens.run import RunScreen
+        from tdid_tui.screens.schedule import ScheduleScreen
 
-        return [s for s in self.screen_stack if isinstance(s, RunScreen | IterationScreen)]
+        driving = RunScreen | IterationScreen | ScheduleScreen
+        return [s for s in self.screen_stack if isinstance(s, driving)]
 
     async def stop_runs(self) -> None:
         """Abort any run and wait until its thread has returned the plant input."""

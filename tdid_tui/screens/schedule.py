@@ -5,16 +5,23 @@ conditions, because one linear model cannot describe a titration curve. This scr
 :func:`engine.gain_schedule.identify_gain_schedule` on the console's plant in a thread worker,
 one operating level at a time so that the progress bar and the table follow the run and Esc can
 stop it between levels, and tabulates each point like the thesis: operating point, K, τ, d,
-d/τ, the fit and the method's warnings. K is the plant's own ΔpH/Δu (see the engine's module
-docstring for why it is not the thesis's Km).
+d/τ, the fit, the SIMC PI settings of the point and the method's warnings. K is the plant's own
+ΔpH/Δu (see the engine's module docstring for why it is not the thesis's Km).
+
+Everything goes to the console's session file as it happens (:class:`ScheduleRecording`): each
+point's run as two experiments (the approach to the level and the step window the model came
+from), the samples through the session recorder like any run's, each point's model linked to
+its window experiment, and the schedule itself with its points, started before the first level
+and marked completed, stopped or failed at the end.
 """
 
 from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 from textual import on, work
@@ -36,9 +43,10 @@ from textual.widgets import (
 )
 from textual.worker import Worker, WorkerState
 
-from engine.errors import IdentificationError, TdidValueError
-from engine.gain_schedule import GainSchedule, ScheduleEntry, identify_gain_schedule
+from engine.errors import IdentificationError, TdidValueError, TuningError
+from engine.gain_schedule import GainSchedule, ScheduleEntry, identify_gain_schedule, local_tuning
 from engine.plant import Clock, MonotonicClock, Plant, PlantInfo
+from sessions import Session, SessionRecorder
 from tdid_tui.screens.workflow import MAX_SAMPLES, methods_for_kind
 from tdid_tui.widgets.suggestion_table import format_number
 
@@ -61,7 +69,19 @@ STEP_FRACTION = 0.05
 SETTLE_PERIODS = 600
 
 #: Table columns, like Kealy (2003) Tables 2.3–2.5 plus the fit and the warnings.
-COLUMNS: tuple[str, ...] = ("u", "step", "y", "K", "τ s", "d s", "d/τ", "fit %", "warnings")
+COLUMNS: tuple[str, ...] = (
+    "u",
+    "step",
+    "y",
+    "K",
+    "τ s",
+    "d s",
+    "d/τ",
+    "fit %",
+    "Kc",
+    "Ti s",
+    "warnings",
+)
 
 
 @dataclass(frozen=True)
@@ -195,9 +215,20 @@ def check_schedule(
     )
 
 
+def point_tuning(entry: ScheduleEntry) -> dict[str, Any] | None:
+    """The point's SIMC PI settings (:func:`engine.gain_schedule.local_tuning`), or None when
+    the rule cannot tune this model (e.g. a zero gain)."""
+    try:
+        return local_tuning(entry)
+    except TuningError:
+        return None
+
+
 def entry_row(entry: ScheduleEntry) -> tuple[str, ...]:
     """One identified operating point as table cells."""
     warnings = "; ".join(entry.warnings) if entry.warnings else "–"
+    tuning = point_tuning(entry)
+    integral = None if tuning is None else tuning["Ti"]
     return (
         format_number(entry.input_level),
         format_number(entry.step, 3),
@@ -207,13 +238,16 @@ def entry_row(entry: ScheduleEntry) -> tuple[str, ...]:
         format_number(entry.d),
         format_number(entry.ratio, 3),
         f"{entry.fit_percent:.1f}",
+        "–" if tuning is None else format_number(tuning["Kc"], 3),
+        "–" if integral is None else format_number(integral, 3),
         warnings,
     )
 
 
 def failure_row(level: float, step: float, reason: str) -> tuple[str, ...]:
     """An operating point where the method failed, as table cells."""
-    return (format_number(level), format_number(step, 3), "–", "–", "–", "–", "–", "–", reason)
+    blanks = ("–",) * (len(COLUMNS) - 3)
+    return (format_number(level), format_number(step, 3), *blanks, reason)
 
 
 def gain_summary(schedule: GainSchedule) -> str:
@@ -228,6 +262,94 @@ def gain_summary(schedule: GainSchedule) -> str:
         f" (×{format_number(spread, 3)}), d/τ from {format_number(min(ratios), 3)} to"
         f" {format_number(max(ratios), 3)}"
     )
+
+
+class ScheduleRecording:
+    """A gain schedule written into the console's session file while it runs.
+
+    The samples go through :class:`sessions.SessionRecorder` (committed at least every
+    :data:`sessions.store.COMMIT_INTERVAL` seconds, so a SIGKILL loses at most that much of the
+    level running); the schedule row, each point with its model and tuning, and the end status
+    are written under the workbench's session lock as soon as they are known. Blocking: use it
+    from the schedule's thread worker.
+
+    Args:
+        workbench: the console's :class:`~tdid_tui.screens.workflow.Workbench` (its session
+            store, ``session_for`` and the ``_io`` lock every write outside a run holds).
+        plan: the schedule asked for.
+        plant: the plant it runs on (its spec and sample period are stored with the plan).
+
+    Raises:
+        SessionError: the session file cannot be created or written, or the console is closing.
+    """
+
+    def __init__(self, workbench: Any, plan: SchedulePlan, plant: PlantInfo) -> None:
+        self._workbench = workbench
+        self._method = plan.method
+        self._recorders: dict[tuple[float, float], tuple[SessionRecorder, SessionRecorder]] = {}
+        stored_plan = {**asdict(plan), "sample_period": plant.nominal_sample_period}
+        with self._session() as session:
+            self.path = session.path
+            self.schedule_id = session.start_schedule(plan.method, plant.spec, stored_plan)
+        #: Points written so far.
+        self.points = 0
+
+    @contextmanager
+    def _session(self) -> Iterator[Session]:
+        workbench = self._workbench
+        with workbench._io, workbench.session_for(workbench.store.path) as session:
+            yield session
+
+    def sinks(self, level: float, step: float) -> tuple[SessionRecorder, SessionRecorder]:
+        """The recorders of one point's approach and step window (engine ``sink_for_point``)."""
+        with self._session() as session:
+            recorders = (session.recorder(), session.recorder())
+        self._recorders[(level, step)] = recorders
+        return recorders
+
+    def _ids(self, level: float, step: float) -> tuple[int | None, int | None]:
+        approach, window = self._recorders.get((level, step), (None, None))
+        return (
+            None if approach is None else approach.experiment_id,
+            None if window is None else window.experiment_id,
+        )
+
+    def entry(self, entry: ScheduleEntry) -> None:
+        """An identified point: its model (linked to the window experiment) and the point."""
+        approach_id, window_id = self._ids(entry.input_level, entry.step)
+        tuning = point_tuning(entry)
+        with self._session() as session:
+            model_id = session.save_model(window_id, self._method, entry.result)
+            session.add_schedule_point(
+                self.schedule_id,
+                input_level=entry.input_level,
+                step=entry.step,
+                experiment_id=window_id,
+                approach_experiment_id=approach_id,
+                model_id=model_id,
+                entry=entry.as_dict(),
+                tuning=tuning,
+            )
+        self.points += 1
+
+    def failure(self, level: float, step: float, reason: str) -> None:
+        """A point that gave no model, with the experiments its run left (if any)."""
+        approach_id, window_id = self._ids(level, step)
+        with self._session() as session:
+            session.add_schedule_point(
+                self.schedule_id,
+                input_level=level,
+                step=step,
+                experiment_id=window_id,
+                approach_experiment_id=approach_id,
+                failure=reason,
+            )
+        self.points += 1
+
+    def finish(self, status: str) -> None:
+        """The schedule ended: ``completed``, ``stopped`` or ``failed``."""
+        with self._session() as session:
+            session.finish_schedule(self.schedule_id, status)
 
 
 class ScheduleScreen(Screen[GainSchedule | None]):
@@ -260,8 +382,13 @@ chosen method identifies K, τ and d from that step.
 - **Tab / Shift+Tab** move between fields; **Enter** or **Ctrl+R** starts.
 - The table grows as each level finishes; the highlighted row's warnings are shown in full
   below it. K is the output change per input change (pH per % on the pH rig).
-- **Esc** stops after the level being identified (the plant is returned to its operating
-  input), or goes back when nothing runs.
+- **Esc** stops the level being identified (the plant is returned to its operating input),
+  or goes back when nothing runs.
+- **Kc, Ti** are the point's SIMC PI settings (Skogestad 2003, τc = d): Kc·K stays the same
+  at every level, which is what a gain-scheduled controller needs.
+- Everything is recorded in the session file as it happens: each level's run (the approach to
+  the level and the step the model came from, as two experiments the session browser can
+  replay and re-identify), each model, and the schedule table itself (in the session report).
 """
 
     class PointDone(Message):
@@ -277,6 +404,13 @@ chosen method identifies K, τ and d from that step.
         self._plant = plant
         self.clock = clock
         self.cancel = threading.Event()
+        #: Set whenever no worker drives the plant (before the first start, and once a
+        #: schedule's worker returned with the plant at its safe input): the console's quit
+        #: waits on it (``TdidApp.running_screens``).
+        self.finished = threading.Event()
+        self.finished.set()
+        #: The session record of the current or last schedule (None: not recorded).
+        self.recording: ScheduleRecording | None = None
         self.schedule: GainSchedule | None = None
         self.errors: dict[str, str] = {}
         self.plan: SchedulePlan | None = None
@@ -393,9 +527,15 @@ chosen method identifies K, τ and d from that step.
             failed = f", {len(schedule.failures)} failed" if schedule.failures else ""
             points = len(schedule.entries) + len(schedule.failures)
             ended = "Done" if points == plan.points else f"Stopped after {points}/{plan.points}"
+            recording = self.recording
+            saved = (
+                ""
+                if recording is None
+                else f" Saved as schedule {recording.schedule_id} of the session."
+            )
             status.update(
                 f"{ended}: {len(schedule.entries)} model(s){failed} by {schedule.method}."
-                f" {gain_summary(schedule)}. Ctrl+R runs again."
+                f" {gain_summary(schedule)}.{saved} Ctrl+R runs again."
             )
         else:
             per_level = plan.settle + plan.record
@@ -432,6 +572,8 @@ chosen method identifies K, τ and d from that step.
         self._rows = []
         self.done = 0
         self.running = True
+        self.recording = None
+        self.finished.clear()
         table = self.query_one("#schedule-table", DataTable)
         table.clear()
         self.query_one("#schedule-detail", Static).update("")
@@ -452,41 +594,72 @@ chosen method identifies K, τ and d from that step.
         next level. A run that stops early at a level (a trip) is listed as that level's
         failure; a device that fails aborts the schedule.
         """
+        try:
+            return self._identify_points(plan, cancel, clock)
+        finally:
+            self.finished.set()
+
+    def _identify_points(
+        self, plan: SchedulePlan, cancel: threading.Event, clock: Clock
+    ) -> GainSchedule:
         plant = self.plant
+        workbench: Any = getattr(self.app, "workbench", None)
+        recording = (
+            None if workbench is None else ScheduleRecording(workbench, plan, self.plant.info)
+        )
+        self.recording = recording
         entries: list[ScheduleEntry] = []
         failures: list[tuple[float, float, str]] = []
         moves = (plan.step, -plan.step) if plan.both_directions else (plan.step,)
         done = 0
-        for level in plan.levels:
-            for move in moves:
-                if cancel.is_set():
-                    break
-                try:
-                    part = identify_gain_schedule(
-                        plant,
-                        [level],
-                        step=move,
-                        settle=plan.settle,
-                        record=plan.record,
-                        method=plan.method,
-                        clock=clock,
-                        cancel=cancel,
+        try:
+            for level in plan.levels:
+                for move in moves:
+                    if cancel.is_set():
+                        break
+                    try:
+                        part = identify_gain_schedule(
+                            plant,
+                            [level],
+                            step=move,
+                            settle=plan.settle,
+                            record=plan.record,
+                            method=plan.method,
+                            clock=clock,
+                            cancel=cancel,
+                            sink_for_point=None if recording is None else recording.sinks,
+                        )
+                    except (IdentificationError, TdidValueError) as error:
+                        # DeviceError is not a TdidValueError: a failing device ends the
+                        # schedule (below, recorded as failed).
+                        failures.append((level, move, str(error)))
+                        if recording is not None:
+                            recording.failure(level, move, str(error))
+                    else:
+                        entries.extend(part.entries)
+                        failures.extend(part.failures)
+                        if recording is not None:
+                            for entry in part.entries:
+                                recording.entry(entry)
+                            for failure in part.failures:
+                                recording.failure(*failure)
+                    done += 1
+                    self.post_message(
+                        self.PointDone(
+                            done,
+                            GainSchedule(
+                                method=plan.method,
+                                entries=tuple(entries),
+                                failures=tuple(failures),
+                            ),
+                        )
                     )
-                except (IdentificationError, TdidValueError) as error:
-                    # DeviceError is not a TdidValueError: a failing device ends the schedule.
-                    failures.append((level, move, str(error)))
-                else:
-                    entries.extend(part.entries)
-                    failures.extend(part.failures)
-                done += 1
-                self.post_message(
-                    self.PointDone(
-                        done,
-                        GainSchedule(
-                            method=plan.method, entries=tuple(entries), failures=tuple(failures)
-                        ),
-                    )
-                )
+        except BaseException:
+            if recording is not None:
+                recording.finish("failed")
+            raise
+        if recording is not None:
+            recording.finish("stopped" if cancel.is_set() else "completed")
         return GainSchedule(method=plan.method, entries=tuple(entries), failures=tuple(failures))
 
     def on_schedule_screen_point_done(self, message: ScheduleScreen.PointDone) -> None:
@@ -538,6 +711,10 @@ chosen method identifies K, τ and d from that step.
             self._show_table(schedule)
             self._show_status()
             self.dismiss_value = schedule
+        elif event.state == WorkerState.CANCELLED:
+            # Cancelled before its thread ran (the screen left at once): nothing drives the plant.
+            self.running = False
+            self.finished.set()
         elif event.state == WorkerState.ERROR:
             self.running = False
             error = event.worker.error

@@ -1,12 +1,18 @@
 """Pilot tests of the gain-schedule screen (pH-rig workflow, Kealy 2003 §2.4): the default
 schedule on the simulated pH rig, bad values in every field, stopping between levels, a level
-where the method fails, and a device that fails.
+where the method fails, a device that fails, the schedule recorded in the session file (runs,
+samples, models, the table) and re-identified from it, and Ctrl+Q in the middle of a level.
 
 Reference values: the pH rig's static titration curve ``PhRig.steady_state_ph`` (a charge
 balance, drivers/ph.py) gives the chord gain ΔpH/Δu of each step exactly; after 30 s (about
 fifteen time constants) the step has settled, and the two-point method reads the final value
 from the last tenth of the record (60 samples of σ = 0.01 pH noise: ±0.0013 pH), so K is
 within 0.002 pH/% plus 5 % of the chord gain (the fit of the rise does not change K).
+
+Recording references: the stored step window is the method's input sample for sample, so the
+model stored for a point and the model re-identified from the stored experiment must equal the
+screen's entry exactly; sample counts follow from the runner's timing (sample k at k·h) and the
+window cut :class:`engine.gain_schedule.LevelWindow`.
 """
 
 from __future__ import annotations
@@ -16,13 +22,14 @@ import threading
 from pathlib import Path
 
 import pytest
-from console_support import FailingPlant, build_app
+from console_support import FailingPlant, GatedClock, build_app
 from textual.pilot import Pilot
 from textual.widgets import Checkbox, DataTable, Input, Static
 
 from drivers.registry import plant_from_spec
-from engine.gain_schedule import GainSchedule
+from engine.gain_schedule import GainSchedule, LevelWindow, local_tuning
 from engine.plant import SimulatedClock
+from sessions import Session
 from tdid_tui.screens.schedule import (
     ScheduleScreen,
     check_schedule,
@@ -287,3 +294,107 @@ async def test_a_failing_device_ends_the_schedule_on_screen(tmp_path: Path) -> N
         # The runner returned the plant to its safe input before the error reached the screen.
         assert failing.writes[-1] == pytest.approx(failing.info.safe_input)
         assert app.screen is screen
+
+
+async def test_the_schedule_is_recorded_in_the_session_as_it_goes(tmp_path: Path) -> None:
+    app, _ = build_app(tmp_path, plant_spec="ph:seed=1")
+    async with app.run_test(size=SIZE) as pilot:
+        screen, _ = await open_schedule(pilot)
+        await set_field(pilot, screen, "levels", "20 50 80")
+        await set_field(pilot, screen, "settle", "10")
+        await set_field(pilot, screen, "record", "15")
+        await pilot.press("ctrl+r")
+        await finish(pilot)
+        schedule = screen.schedule
+        assert schedule is not None and len(schedule.entries) == 3
+        assert screen.finished.is_set()
+        assert "Saved as schedule 1 of the session" in text_of(screen, "#schedule-status")
+        # Kc and Ti of each point are shown (SIMC PI), like the stored tuning below.
+        rows = table_rows(screen)
+        kc = {entry.input_level: local_tuning(entry)["Kc"] for entry in schedule.entries}
+        assert [row[8] for row in rows] == [f"{kc[level]:.3g}" for level in (20, 50, 80)]
+        # The browser's re-identification of a stored window (what Enter on its row runs).
+        with Session.open(tmp_path / "session.tdid") as session:
+            windows = [r.id for r in session.experiments() if r.meta["schedule"]["part"] == "step"]
+        outcome = await asyncio.to_thread(
+            app.workbench.analyse_stored, tmp_path / "session.tdid", windows[1], "two-point"
+        )
+        assert outcome.analysis.result is not None
+        assert outcome.analysis.result.model.as_dict() == schedule.entries[1].model
+    h = 0.05
+    window = LevelWindow.of(10.0, 15.0, h)
+    total = round(25.0 / h) + 1
+    with Session.open(tmp_path / "session.tdid") as session:
+        (stored,) = session.schedules()
+        assert stored.status == "completed" and stored.method == "two-point"
+        assert stored.plan["levels"] == [20.0, 50.0, 80.0] and stored.plan["sample_period"] == h
+        records = {r.id: r for r in session.experiments()}
+        assert len(records) == 6  # approach + step window per level
+        for point, entry in zip(stored.points, schedule.entries, strict=True):
+            assert point.entry == entry.as_dict() and point.failure is None
+            assert point.tuning == local_tuning(entry)
+            approach = records[point.approach_experiment_id or 0]
+            step = records[point.experiment_id or 0]
+            assert approach.status == step.status == "completed"
+            assert approach.samples == window.first
+            assert step.samples == total - window.first
+            assert step.spec == window.step_spec(5.0) and step.initial_input == entry.input_level
+            # The move from the rig's operating input (50 %) to the level; none at 50 %.
+            move = entry.input_level - 50.0
+            expected = f"step:amplitude={move!r},start=0.0" if move else "data"
+            assert approach.spec == expected
+            samples = session.samples(step.id)
+            assert samples.t[0] == 0.0 and samples.u[0] == entry.input_level
+            assert samples.u[-1] == entry.input_level + 5.0
+            model, *again = session.models(step.id)
+            assert model.id == point.model_id and model.result == entry.result
+            # The browser's re-identification stored its model next to the schedule's.
+            assert [m.result["model"] for m in again] == ([entry.model] if again else [])
+            assert len(again) == (1 if step.id == windows[1] else 0)
+        # The session report shows the stored table.
+        from sessions.report import markdown_report
+
+        assert "## Gain schedule 1" in markdown_report(session)
+
+
+async def test_ctrl_q_mid_schedule_restores_the_input_and_keeps_the_levels_done(
+    tmp_path: Path,
+) -> None:
+    # Levels of 1 s + 1 s at 0.05 s: 41 samples each. The gate holds the second level (u = 60)
+    # 30 samples in, after its step to 65 (the window starts at k = 16, the step at k = 20).
+    clock = GatedClock(free_samples=41 + 30)
+    app, plant = build_app(tmp_path, plant_spec="ph:seed=1", clock=clock)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        await pilot.press("f6")
+        await pilot.pause()
+        screen = app.screen
+        assert isinstance(screen, ScheduleScreen)
+        await set_field(pilot, screen, "levels", "40 60 80")
+        await set_field(pilot, screen, "settle", "1")
+        await set_field(pilot, screen, "record", "1")
+        await pilot.press("ctrl+r")
+        assert await asyncio.to_thread(clock.gated.wait, 10.0)
+        assert not screen.finished.is_set() and screen in app.running_screens()
+        assert plant.writes[-1] == pytest.approx(65.0)
+        await pilot.press("ctrl+q")
+        await pilot.pause()
+    assert app.return_code == 0
+    assert screen.finished.is_set()
+    # Left at the safe input (the rig's 50 %) by the runner, before the session was closed.
+    assert plant.writes[-1] == pytest.approx(plant.info.safe_input)
+    assert plant.closed >= 1
+    window = LevelWindow.of(1.0, 1.0, 0.05)
+    with Session.open(tmp_path / "session.tdid") as session:
+        (stored,) = session.schedules()
+        assert stored.status == "stopped"
+        done, aborted = stored.points
+        assert done.entry is not None and done.input_level == 40.0 and done.model_id is not None
+        assert aborted.entry is None and aborted.input_level == 60.0
+        assert aborted.failure is not None and "aborted by the operator" in aborted.failure
+        records = {r.id: r for r in session.experiments()}
+        assert len(records) == 4
+        assert records[aborted.approach_experiment_id or 0].status == "completed"
+        cut = records[aborted.experiment_id or 0]
+        assert cut.status == "aborted" and cut.samples == 30 - window.first
+        assert session.samples(cut.id).u[-1] == pytest.approx(65.0)
