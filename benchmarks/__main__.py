@@ -19,6 +19,7 @@ MODULES = (
     "bench_simulation",
     "bench_pacing",
     "bench_identification",
+    "bench_uncertainty",
     "bench_tuning",
     "bench_devices",
     "bench_console",

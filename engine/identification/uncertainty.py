@@ -460,42 +460,42 @@ def noise_pool(
 class LockstepPlant:
     """:class:`~engine.simulation.SampledPlantModel` for many replicates at once.
 
-    The state is (replicates, order); :meth:`output` gives y[k] for every replicate and
-    :meth:`advance` applies u[k] (deviation variables), with the exact ZOH discretization and the
-    fractional delay of :func:`engine.simulation.discretize`: x[k+1] = Φx[k] + Γ0u[k−m] +
-    Γ1u[k−m−1], y[k] = Cx[k] + D·u[k−q] (q ≥ 1: the plant is measured before it is driven).
+    :meth:`output` gives y[k] for every replicate and :meth:`advance` applies u[k] (deviation
+    variables), with the exact ZOH discretization and the fractional delay of
+    :func:`engine.simulation.discretize`: x[k+1] = Φx[k] + Γ0u[k−m] + Γ1u[k−m−1],
+    y[k] = Cx[k] + D·u[k−q] (q ≥ 1: the plant is measured before it is driven). The state is
+    (order, replicates) and the inputs (samples, replicates), so each step works on contiguous
+    rows: a few small matrix products per sample whatever the replicate count.
     """
 
     def __init__(self, model: DelayedModel, h: float, replicates: int, samples: int) -> None:
-        self.system = discretize(model, h)
-        order = self.system.order
-        self._state = np.zeros((replicates, order))
-        # inputs u[k] for k = 0..samples-1, with m + 2 leading zeros for u at negative times
-        self._lead = self.system.whole_samples + 2
-        self._inputs = np.zeros((replicates, samples + self._lead))
-        self._phi_t = self.system.phi.T.copy()
+        system = discretize(model, h)
+        self.system = system
+        self._state = np.zeros((system.order, replicates))
+        # u[k] for k = 0..samples-1 after m + 2 rows of zeros for the inputs before the start
+        self._lead = system.whole_samples + 2
+        self._inputs = np.zeros((samples + self._lead, replicates))
+        # [Γ1 Γ0] times the rows [u[k−m−1]; u[k−m]]
+        self._gammas = np.column_stack([system.gamma1, system.gamma0])
+        self._c = system.c.reshape(1, -1)
         self._k = 0
 
     def output(self) -> FloatArray:
         system = self.system
-        value = self._state @ system.c if system.order else np.zeros(self._state.shape[0])
+        value = (self._c @ self._state)[0] if system.order else np.zeros(self._state.shape[1])
         if system.d != 0.0:
             q = max(system.feedthrough_delay, 1)
-            value = value + system.d * self._inputs[:, self._lead + self._k - q]
+            value = value + system.d * self._inputs[self._lead + self._k - q]
         return np.asarray(value, dtype=float)
 
     def advance(self, u: FloatArray) -> None:
         k = self._k
-        lead = self._lead
-        self._inputs[:, lead + k] = u
-        system = self.system
-        if system.order:
-            m = system.whole_samples
-            self._state = (
-                self._state @ self._phi_t
-                + np.outer(self._inputs[:, lead + k - m], system.gamma0)
-                + np.outer(self._inputs[:, lead + k - m - 1], system.gamma1)
-            )
+        row = self._lead + k
+        self._inputs[row] = u
+        if self.system.order:
+            m = self.system.whole_samples
+            delayed = self._inputs[row - m - 1 : row - m + 1]
+            self._state = self.system.phi @ self._state + self._gammas @ delayed
         self._k = k + 1
 
 
@@ -641,13 +641,15 @@ class Replicator:
             )
         ad = settings.Td / (settings.Td + settings.N * h)
         bd = settings.Kc * settings.Td * settings.N / (settings.Td + settings.N * h)
-        u = np.empty((replicates, samples))
-        y = np.empty((replicates, samples))
+        offsets = np.ascontiguousarray(noise.T) + self.y0
+        setpoints = np.ascontiguousarray(r.T)
+        u = np.empty((samples, replicates))
+        y = np.empty((samples, replicates))
         for k in range(samples):
             if k % 512 == 0 and cancel.is_set():
                 return None
-            measured = self.y0 + plant.output() + noise[:, k]
-            rk = r[:, k]
+            measured = plant.output() + offsets[k]
+            rk = setpoints[k]
             derivative_input = settings.c * rk - measured
             if settings.Td > 0.0:
                 last = derivative_input if previous is None else previous
@@ -660,10 +662,10 @@ class Replicator:
                 integral = integral + settings.Kc * h / settings.Ti * (rk - measured)
                 if tracking is not None and tracking > 0.0:
                     integral = integral + h / tracking * (limited - unlimited)
-            u[:, k] = limited
-            y[:, k] = measured
+            u[k] = limited
+            y[k] = measured
             plant.advance(limited - self.u0)
-        return u, y
+        return np.ascontiguousarray(u.T), np.ascontiguousarray(y.T)
 
     def _relay_setpoint(self, experiment: RelayExperiment) -> float:
         finite = self.data.r[np.isfinite(self.data.r)]
@@ -688,22 +690,25 @@ class Replicator:
         hysteresis = experiment.hysteresis
         replicates, samples = noise.shape
         plant = LockstepPlant(self.model, data.sample_period, replicates, samples)
+        rows = np.ascontiguousarray(noise.T) + self.y0  # noisy offset per sample, per replicate
         state = np.zeros(replicates, dtype=bool)
-        u = np.empty((replicates, samples))
-        y = np.empty((replicates, samples))
+        u = np.empty((samples, replicates))
+        y = np.empty((samples, replicates))
+        span = high - low
         for k in range(samples):
             if k % 512 == 0 and cancel.is_set():
                 return None
-            measured = self.y0 + plant.output() + noise[:, k]
+            measured = plant.output() + rows[k]
             error = setpoint - measured
             if k == 0:
                 state = error >= 0.0
-            state = np.where(error > hysteresis, True, np.where(error < -hysteresis, False, state))
-            value = np.where(state, high, low)
-            u[:, k] = value
-            y[:, k] = measured
+            # high above +ε, low below −ε, unchanged in between (RelayExperiment.input_at)
+            state = (error > hysteresis) | (state & (error >= -hysteresis))
+            value = low + span * state
+            u[k] = value
+            y[k] = measured
             plant.advance(value - self.u0)
-        return u, y
+        return np.ascontiguousarray(u.T), np.ascontiguousarray(y.T)
 
 
 def _open_loop_response(
