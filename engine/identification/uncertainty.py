@@ -734,10 +734,11 @@ def _open_loop_response(
 def default_replicates(method_id: str) -> int:
     """Replicates used when none are asked for: as many as keep a 10 000-sample record near 1 s.
 
-    Step, pulse and frequency-response methods take 2–20 ms per identification (100 replicates);
-    relay methods 8–23 ms plus the loop re-simulation (40); the closed-loop step methods 30–50 ms
-    (20). Measured in ``benchmarks/bench_uncertainty.py``. The standard deviation's own relative
-    error is 1/√(2(n − 1)): 7 %, 11 % and 16 %.
+    Step, pulse and frequency-response methods take 2–15 ms per identification (100 replicates:
+    0.16–0.99 s in ``benchmarks/bench_uncertainty.py``); relay methods 8–25 ms plus the loop
+    re-simulation, ~0.1 s for 40 replicates (40: 0.39–0.97 s); the closed-loop step methods
+    30–50 ms (20: 0.44–1.07 s). The standard deviation's own relative error is 1/√(2(n − 1)):
+    7 %, 11 % and 16 %.
     """
     from engine.identification import load_all
 
