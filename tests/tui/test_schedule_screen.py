@@ -30,6 +30,8 @@ from drivers.registry import plant_from_spec
 from engine.gain_schedule import GainSchedule, LevelWindow, local_tuning
 from engine.plant import SimulatedClock
 from sessions import Session
+from tdid_tui.screens.browser import BrowserScreen
+from tdid_tui.screens.results import ResultsScreen
 from tdid_tui.screens.schedule import (
     ScheduleScreen,
     check_schedule,
@@ -313,14 +315,34 @@ async def test_the_schedule_is_recorded_in_the_session_as_it_goes(tmp_path: Path
         rows = table_rows(screen)
         kc = {entry.input_level: local_tuning(entry)["Kc"] for entry in schedule.entries}
         assert [row[8] for row in rows] == [f"{kc[level]:.3g}" for level in (20, 50, 80)]
-        # The browser's re-identification of a stored window (what Enter on its row runs).
-        with Session.open(tmp_path / "session.tdid") as session:
-            windows = [r.id for r in session.experiments() if r.meta["schedule"]["part"] == "step"]
-        outcome = await asyncio.to_thread(
-            app.workbench.analyse_stored, tmp_path / "session.tdid", windows[1], "two-point"
-        )
-        assert outcome.analysis.result is not None
-        assert outcome.analysis.result.model.as_dict() == schedule.entries[1].model
+        # The session browser lists the schedule's runs like any others; Enter on the second
+        # level's step window re-identifies it from the file: the same model, exactly.
+        await pilot.press("escape")
+        await pilot.pause()
+        app.open_browser(tmp_path)
+        await pilot.pause()
+        browser = app.screen
+        assert isinstance(browser, BrowserScreen)
+        await pilot.press("enter")  # the only session file: this console's
+        await pilot.pause()
+        table = browser.query_one("#browser-table", DataTable)
+        specs = [str(table.get_row_at(index)[1]) for index in range(table.row_count)]
+        window_spec = LevelWindow.of(10.0, 15.0, 0.05).step_spec(5.0)
+        assert specs == [
+            "step:amplitude=-30.0,start=0.0",
+            window_spec,
+            "data",
+            window_spec,
+            "step:amplitude=30.0,start=0.0",
+            window_spec,
+        ]
+        table.move_cursor(row=3)
+        await pilot.press("enter")
+        await finish(pilot)
+        assert isinstance(app.screen, ResultsScreen)
+        result = app.screen.outcome.analysis.result
+        assert result is not None and result.model.as_dict() == schedule.entries[1].model
+        windows = [2, 4, 6]
     h = 0.05
     window = LevelWindow.of(10.0, 15.0, h)
     total = round(25.0 / h) + 1
@@ -377,6 +399,14 @@ async def test_ctrl_q_mid_schedule_restores_the_input_and_keeps_the_levels_done(
         assert await asyncio.to_thread(clock.gated.wait, 10.0)
         assert not screen.finished.is_set() and screen in app.running_screens()
         assert plant.writes[-1] == pytest.approx(65.0)
+        # Already in the file while the second level runs: the first level, whole (a process
+        # killed now would keep it; the recorder commits the running level every 0.5 s).
+        with Session.open(tmp_path / "session.tdid") as reader:
+            (running,) = reader.schedules()
+            assert running.status == "running" and running.stopped_at is None
+            assert [p.input_level for p in running.points] == [40.0]
+            assert [r.status for r in reader.experiments()[:2]] == ["completed", "completed"]
+            assert len(reader.models()) == 1
         await pilot.press("ctrl+q")
         await pilot.pause()
     assert app.return_code == 0
