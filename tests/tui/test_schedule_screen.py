@@ -296,6 +296,17 @@ async def test_a_failing_device_ends_the_schedule_on_screen(tmp_path: Path) -> N
         # The runner returned the plant to its safe input before the error reached the screen.
         assert failing.writes[-1] == pytest.approx(failing.info.safe_input)
         assert app.screen is screen
+        assert screen.finished.is_set()
+    # The session says so too: the schedule failed; the level's run died at its 31st read,
+    # after the approach (k < 16: the window starts 0.2 s before the step at 1 s) had ended,
+    # so the window record holds the 14 samples before the fault and is marked failed.
+    with Session.open(tmp_path / "session.tdid") as session:
+        (stored,) = session.schedules()
+        assert stored.status == "failed" and stored.points == []
+        records = session.experiments()
+        assert [r.status for r in records] == ["completed", "failed"]
+        assert records[1].reason is not None and "no reply" in records[1].reason
+        assert (records[0].samples, records[1].samples) == (16, 14)
 
 
 async def test_the_schedule_is_recorded_in_the_session_as_it_goes(tmp_path: Path) -> None:
