@@ -18,6 +18,7 @@ from textual.binding import Binding, BindingType
 from textual.screen import Screen
 
 from engine.plant import Clock, MonotonicClock, Plant
+from engine.tuning.presentation import ControllerUnits
 from tdid_tui.config import ConsoleSettings, load_settings, save_settings
 from tdid_tui.messages import NewRunRequested, RunFinished
 from tdid_tui.screens.workflow import RunOutcome, RunPlan, SessionStore, Workbench
@@ -34,6 +35,8 @@ CSS_FILES = [
     "dialogs.tcss",
     "plant.tcss",
     "schedule.tcss",
+    "settings.tcss",
+    "footer.tcss",
 ]
 
 
@@ -59,6 +62,7 @@ class TdidApp(App[int]):
         Binding("ctrl+q", "quit", "Quit", priority=True),
         Binding("f1", "help", "Help", show=False),
         Binding("ctrl+t", "toggle_theme", "Light/dark", show=False),
+        Binding("f7", "settings", "Prefs"),
     ]
 
     def __init__(
@@ -72,6 +76,7 @@ class TdidApp(App[int]):
     ) -> None:
         super().__init__()
         self.workbench = workbench
+        self._settings = settings
         self.settings = settings
         self.settings_path = settings_path
         self.session_label = session_label
@@ -82,6 +87,52 @@ class TdidApp(App[int]):
         self._closed = False
         #: Method the session browser re-identifies stored experiments with.
         self.browser_method = settings.method
+
+    @property
+    def settings(self) -> ConsoleSettings:
+        """The console settings; setting them also tells the workbench the controller
+        structure its tuning suggestions are written in."""
+        return self._settings
+
+    @settings.setter
+    def settings(self, settings: ConsoleSettings) -> None:
+        self._settings = settings
+        self.workbench.controller_structure = settings.controller_structure
+
+    def controller_units(self) -> ControllerUnits:
+        """The operator's controller (structure, time unit, gain form) from the settings,
+        with the plant's input range as the actuator span unless the settings give one."""
+        info = self.workbench.plant.info
+        settings = self.settings
+        return ControllerUnits(
+            structure=settings.controller_structure,
+            time_unit=settings.time_unit,
+            gain_form=settings.gain_form,
+            input_span=settings.input_span or (info.input_max - info.input_min) or None,
+            output_span=settings.output_span,
+            input_unit=info.input_unit,
+            output_unit=info.output_unit,
+        )
+
+    def action_settings(self) -> None:
+        """F7: the settings screen; the screens showing tuning follow the new settings."""
+        from tdid_tui.screens.settings import SettingsScreen
+
+        if isinstance(self.screen, SettingsScreen):
+            return
+
+        def saved(changes: dict[str, Any] | None) -> None:
+            if not changes:
+                return
+            self.update_settings(**changes)
+            if "theme" in changes and changes["theme"] in self.available_themes:
+                self.theme = changes["theme"]
+            for screen in self.screen_stack:
+                follow = getattr(screen, "settings_changed", None)
+                if callable(follow):
+                    follow()
+
+        self.push_screen(SettingsScreen(self.settings, self.workbench.plant.info), saved)
 
     def on_mount(self) -> None:
         if self.settings.theme in self.available_themes:
@@ -133,14 +184,9 @@ class TdidApp(App[int]):
 
     def action_toggle_theme(self) -> None:
         """Ctrl+T: switch between the dark and the light theme, and remember the choice."""
-        from dataclasses import replace
-
         theme = "textual-light" if self.current_theme.dark else "textual-dark"
         self.theme = theme
-        self.settings = replace(self.settings, theme=theme)
-        note = save_settings(self.settings, self.settings_path)
-        if note:
-            self.notify(note, title="Settings", severity="warning")
+        self.update_settings(theme=theme)
 
     def action_choose_plant(self) -> None:
         """F4 (experiment settings): the plant step; the chosen plant replaces the current one."""
@@ -187,8 +233,11 @@ class TdidApp(App[int]):
         self.push_screen(ScheduleScreen(), lambda _: self.workbench.release_plant())
 
     # -- settings ------------------------------------------------------------------------------
-    def remember_plan(self, plan: RunPlan, values: dict[str, str]) -> None:
-        """Keep the step size, start and method of a started run as the next defaults."""
+    def remember_plan(
+        self, plan: RunPlan, values: dict[str, str], safety: dict[str, str] | None = None
+    ) -> None:
+        """Keep the step size, start and method of a started run, and the safety limits it
+        ran with on this plant, as the next defaults."""
         changes: dict[str, Any] = {"method": plan.method}
         for key, field in (("amplitude", "step_amplitude"), ("start", "step_start")):
             if plan.experiment_spec.startswith("step") and values.get(key, "").strip():
@@ -196,6 +245,20 @@ class TdidApp(App[int]):
                     number = float(values[key])
                     if math.isfinite(number):
                         changes[field] = number
+        if safety is not None:
+            # The plan's limits were checked, so the typed text is a number where it is set.
+            limits = {key: float(text) for key, text in safety.items() if text.strip()}
+            by_plant = dict(self.settings.safety_limits)
+            spec = self.workbench.plant.info.spec
+            if limits:
+                by_plant[spec] = limits
+            else:
+                by_plant.pop(spec, None)
+            changes["safety_limits"] = by_plant
+        self.update_settings(**changes)
+
+    def update_settings(self, **changes: Any) -> None:
+        """Change settings and save them to the settings file (a note when that fails)."""
         from dataclasses import replace
 
         self.settings = replace(self.settings, **changes)

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
+
+from engine.tuning.presentation import GAIN_FORMS, OBJECTIVE_CHOICES, STRUCTURE_CHOICES, TIME_UNITS
 
 CONFIG_FILE_NAME = "console.json"
 
@@ -35,6 +37,19 @@ class ConsoleSettings:
         planned_defaults: watch the plant at rest for a couple of seconds and fill the
             experiment form with the planner's settings (engine.planning: sizes from the noise,
             closed-loop settings from a prior model, duration from the time scale).
+        controller_structure: the operator's controller, ``ideal``, ``series`` or
+            ``parallel``: tuning suggestions are converted to it.
+        time_unit: ``s`` or ``min``, the unit the controller takes Ti and Td in.
+        gain_form: ``engineering`` (Kc in input units per output unit), ``percent``
+            (normalised %/% gain) or ``band`` (proportional band, %).
+        input_span: actuator range for the normalised gain, input units (None: the plant's
+            input range).
+        output_span: transmitter range for the normalised gain, output units (None: not set,
+            so gains stay in engineering units).
+        objective: the tuning table's first objective filter (a key of
+            ``engine.tuning.presentation.OBJECTIVE_CHOICES``).
+        safety_limits: safety fields the form starts with, per plant spec (field key ->
+            value, in the plant's units; keys of ``workflow.SAFETY_FIELDS``).
     """
 
     plant: str = "pt326"
@@ -47,6 +62,13 @@ class ConsoleSettings:
     theme: str = "textual-dark"
     tuning_metrics: bool = True
     planned_defaults: bool = True
+    controller_structure: str = "ideal"
+    time_unit: str = "s"
+    gain_form: str = "engineering"
+    input_span: float | None = None
+    output_span: float | None = None
+    objective: str = "any"
+    safety_limits: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -59,15 +81,51 @@ def config_path() -> Path:
     return Path(platformdirs.user_config_dir("tdid")) / CONFIG_FILE_NAME
 
 
+#: Settings whose value is one of a fixed set of words.
+CHOICES: dict[str, tuple[str, ...]] = {
+    "controller_structure": STRUCTURE_CHOICES,
+    "time_unit": tuple(TIME_UNITS),
+    "gain_form": GAIN_FORMS,
+    "objective": tuple(OBJECTIVE_CHOICES),
+}
+
+
+def _safety_limits(value: Any) -> dict[str, dict[str, float]]:
+    """Plant spec -> {field: finite number}; anything else raises ValueError."""
+    if not isinstance(value, dict):
+        raise ValueError("safety_limits must be an object")
+    limits: dict[str, dict[str, float]] = {}
+    for plant, fields_ in value.items():
+        if not isinstance(plant, str) or not isinstance(fields_, dict):
+            raise ValueError("safety_limits maps a plant spec to an object of limits")
+        numbers: dict[str, float] = {}
+        for key, number in fields_.items():
+            if isinstance(number, bool) or not isinstance(number, int | float):
+                raise ValueError(f"safety limit {key} must be a number")
+            if not math.isfinite(float(number)):
+                raise ValueError(f"safety limit {key} must be finite")
+            numbers[str(key)] = float(number)
+        limits[plant] = numbers
+    return limits
+
+
 def _coerce(name: str, value: Any, default: Any) -> Any:
     """``value`` if it has the type of the field ``name``, else raise ValueError."""
-    if name in ("duration", "sample_period"):
+    if name in ("duration", "sample_period", "input_span", "output_span"):
         if value is None:
             return None
+        if isinstance(value, bool):
+            raise ValueError(f"{name} must be a number")
         number = float(value)
         if not (math.isfinite(number) and number > 0.0):
-            raise ValueError(f"{name} must be a positive number of seconds")
+            raise ValueError(f"{name} must be a positive number")
         return number
+    if name in CHOICES:
+        if value not in CHOICES[name]:
+            raise ValueError(f"{name} must be one of {', '.join(CHOICES[name])}")
+        return value
+    if name == "safety_limits":
+        return _safety_limits(value)
     if isinstance(default, bool):
         if not isinstance(value, bool):
             raise ValueError(f"{name} must be true or false")

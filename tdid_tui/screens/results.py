@@ -17,12 +17,13 @@ from textual.widgets import Footer, Header, Static
 from textual.worker import Worker, WorkerState
 
 from engine.identification import load_all
+from engine.tuning.presentation import OBJECTIVE_CHOICES, ControllerUnits
 from tdid_tui.messages import NewRunRequested
 from tdid_tui.screens.workflow import (
     Analysis,
     RunOutcome,
     closed_loop_preview,
-    rule_settings,
+    ideal_settings,
 )
 from tdid_tui.widgets.signal_plot import Series, SignalPlot
 from tdid_tui.widgets.suggestion_table import SuggestionTable, format_number
@@ -92,13 +93,14 @@ class ResultsScreen(Screen[None]):
     SUB_TITLE = "Result"
 
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("n", "new_run", "New run"),
+        Binding("n", "new_run", "New"),
         Binding("escape", "back", "Back", show=False),
         Binding("c", "compare", "Compare"),
-        Binding("f", "filter", "Filter"),
+        Binding("f", "filter", "PID"),
+        Binding("o", "objective", "Goal"),
         Binding("e", "export", "Export"),
         Binding("b", "bode", "Bode"),
-        Binding("v", "validate", "Validate"),
+        Binding("v", "validate", "Check"),
         Binding("f1", "app.help", "Help"),
     ]
 
@@ -108,12 +110,18 @@ class ResultsScreen(Screen[None]):
 The model the method identified from the run, drawn over the measured output (upper right), with
 its fit (NRMSE: 100 % is a perfect fit) and any warnings about the data.
 
-Below: the tuning suggestions for the model's d/τ. **Fits** says whether d/τ is inside the
-range the rule was derived for. Metrics (Ms, margins, IAE) appear when the tuning engine gives
-them.
+Below: the tuning suggestions for the model's d/τ, written for the operator's controller: its
+structure (ideal, series or parallel), the time unit of Ti and Td (s or min) and the gain as
+engineering gain, %/% or proportional band (**F7** settings). **Fits** says whether d/τ is
+inside the range the rule was derived for. Metrics (Ms, margins, IAE, the load IAE's ratio to
+the best PI/PID with Ms ≤ 1.4) appear when the tuning engine has judged the loops; a wider
+terminal shows more of them. A type marked ***** cannot be written in the operator's structure
+(an ideal PID with Ti < 4Td has no series form) and is shown in the rule's own form.
 
 - **↑/↓** select a suggestion, **Enter** shows all its figures and records it as chosen.
 - **F** filters the suggestions by controller type (all, P, PI, PID).
+- **O** keeps the rules designed for an objective (any, setpoint, load, robust, or both), the
+  best for it first.
 - **B** shows the model's Bode and Nyquist plots, with the measured points of a sine sweep.
 - **V** cross-validates the model on another experiment of the session (its recorded input
   drives the model; the fit and the overlay are shown).
@@ -130,6 +138,8 @@ them.
         self.outcome = outcome
         self.session_label = session_label
         self.controller_filter = "all"
+        #: Objective filter (a key of OBJECTIVE_CHOICES); the settings' one until changed.
+        self.objective: str | None = None
         self.exported: list[Path] = []
         self._export_worker: Worker[list[Path]] | None = None
         self._metrics_worker: Worker[list[dict[str, Any]]] | None = None
@@ -144,6 +154,8 @@ them.
     def compose(self) -> ComposeResult:
         info = self.tdid.workbench.plant.info
         outcome = self.outcome
+        if self.objective is None:
+            self.objective = self.tdid.settings.objective
         yield Header()
         with Horizontal(id="results-top"):
             yield Static(
@@ -170,7 +182,7 @@ them.
             run = self.outcome.run
             plot.show([Series("data", run.t, run.y)])
         table = self.query_one(SuggestionTable)
-        table.show(self.outcome.suggestions, self.controller_filter)
+        self._show_suggestions()
         table.focus()
         if result is not None and not self.outcome.evaluated and self.tdid.settings.tuning_metrics:
             self._metrics_worker = self.evaluate_suggestions()
@@ -192,18 +204,56 @@ them.
             + (f", model {model})" if model is not None else ")")
         )
 
+    @property
+    def units(self) -> ControllerUnits:
+        return self.tdid.controller_units()
+
+    def _show_suggestions(self) -> None:
+        self.query_one(SuggestionTable).show(
+            self.outcome.suggestions,
+            self.controller_filter,
+            units=self.units,
+            objective=OBJECTIVE_CHOICES.get(self.objective or "any"),
+        )
+
     def _tuning_title(self) -> str:
         if self.outcome.analysis.result is None:
             return "No model, so no tuning suggestions."
         ratio = self.outcome.ratio
         ratio_text = f"d/τ = {ratio:.3f}" if ratio is not None else "this model"
-        shown = "" if self.controller_filter == "all" else f" ({self.controller_filter} only)"
+        units = self.units
+        gain = {"engineering": units.gain_unit or "gain", "percent": "%/%", "band": "PB %"}[
+            units.effective_gain_form
+        ]
+        form = f"{units.structure}, {gain}, {units.time_unit}"
+        shown = [
+            *([self.controller_filter] if self.controller_filter != "all" else []),
+            *([self.objective] if self.objective not in (None, "any") else []),
+        ]
+        only = f" · only {' '.join(shown)}" if shown else ""
         pending = (
             " · computing metrics…"
             if self._metrics_worker is not None and self._metrics_worker.is_running
-            else ""
+            else " · Enter: details"
         )
-        return f"[b]Tuning[/b] for {ratio_text}{shown} · Enter: details, record{pending}"
+        return f"[b]Tuning[/b] for {ratio_text} · {form}{only}{pending}"
+
+    def _refresh_tuning(self) -> None:
+        self._show_suggestions()
+        self.query_one("#results-tuning-title", Static).update(self._tuning_title())
+
+    def settings_changed(self) -> None:
+        """The operator changed the settings (F7): write the suggestions in the new structure
+        and units, and judge them again when the structure changed."""
+        outcome = self.outcome
+        if outcome.analysis.result is None:
+            return
+        shown = {s.get("structure") for s in outcome.suggestions if not s.get("conversion_error")}
+        if shown and shown != {self.tdid.settings.controller_structure}:
+            self.tdid.workbench.retune(outcome)
+            if self.tdid.settings.tuning_metrics:
+                self._metrics_worker = self.evaluate_suggestions()
+        self._refresh_tuning()
 
     def action_new_run(self) -> None:
         self.post_message(NewRunRequested())
@@ -219,11 +269,17 @@ them.
             self.post_message(NewRunRequested())
 
     def action_filter(self) -> None:
-        """Cycle the controller-type filter of the suggestions."""
+        """F: cycle the controller-type filter of the suggestions."""
         index = self.FILTERS.index(self.controller_filter)
         self.controller_filter = self.FILTERS[(index + 1) % len(self.FILTERS)]
-        self.query_one(SuggestionTable).show(self.outcome.suggestions, self.controller_filter)
-        self.query_one("#results-tuning-title", Static).update(self._tuning_title())
+        self._refresh_tuning()
+
+    def action_objective(self) -> None:
+        """O: cycle the objective filter (any, setpoint, load, robust, and the pairs)."""
+        choices = list(OBJECTIVE_CHOICES)
+        index = choices.index(self.objective) if self.objective in choices else 0
+        self.objective = choices[(index + 1) % len(choices)]
+        self._refresh_tuning()
 
     def action_compare(self) -> None:
         from tdid_tui.screens.compare import CompareScreen
@@ -261,9 +317,7 @@ them.
         """The one place export and metrics failures are handled."""
         if event.worker is self._metrics_worker:
             if event.state == WorkerState.SUCCESS:
-                self.query_one(SuggestionTable).show(
-                    self.outcome.suggestions, self.controller_filter
-                )
+                self._show_suggestions()
             elif event.state == WorkerState.ERROR:
                 self.notify(str(event.worker.error), title="No metrics", severity="warning")
             if event.state in (WorkerState.SUCCESS, WorkerState.ERROR):
@@ -293,7 +347,7 @@ them.
         preview = None
         result = self.outcome.analysis.result
         if result is not None:
-            settings = rule_settings(result.model).get(str(message.suggestion.get("id")))
+            settings = ideal_settings(message.suggestion)
             if settings is not None:
                 preview = closed_loop_preview(result.model, settings)
         self.app.push_screen(
@@ -303,6 +357,7 @@ them.
                 session_path=self.outcome.session_path,
                 preview=preview,
                 model=None if result is None else result.model,
+                units=self.units,
             ),
             recorded,
         )

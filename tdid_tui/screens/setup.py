@@ -71,12 +71,12 @@ class SetupScreen(Screen[None]):
     SUB_TITLE = "Experiment settings"
 
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("ctrl+r", "start", "Start run", priority=True),
+        Binding("ctrl+r", "start", "Run", priority=True),
         Binding("f2", "choose_method", "Method"),
-        Binding("f3", "browse", "Sessions"),
+        Binding("f3", "browse", "Open"),
         Binding("f4", "app.choose_plant", "Plant"),
         Binding("f5", "replan", "Plan"),
-        Binding("f6", "app.gain_schedule", "Schedule", show=False),
+        Binding("f6", "app.gain_schedule", "Schedule"),
         Binding("f1", "app.help", "Help"),
     ]
 
@@ -206,8 +206,14 @@ Set the experiment the chosen method needs, then start it.
             yield from self._row(DURATION, "Duration [s]", f"{duration:g}")
             yield from self._row(SAMPLE_PERIOD, "Sample period [s]", f"{period:g}")
             yield Static("Safety (empty: no limit)", classes="setup-section")
+            remembered = self.tdid.settings.safety_limits.get(info.spec, {})
             for key in SAFETY_FIELDS:
-                yield from self._row(key, safety_label(key, info.input_unit, info.output_unit), "")
+                value = remembered.get(key)
+                yield from self._row(
+                    key,
+                    safety_label(key, info.input_unit, info.output_unit),
+                    "" if value is None else f"{value:g}",
+                )
 
     def _row(self, key: str, label: str, value: str) -> ComposeResult:
         self._composed[key] = value
@@ -299,6 +305,9 @@ Set the experiment the chosen method needs, then start it.
             for key in experiment_parameters(self.kind)
         }
 
+    def _safety_values(self) -> dict[str, str]:
+        return {key: self.query_one(f"#field-{key}", Input).value for key in SAFETY_FIELDS}
+
     def _check(self) -> PlanCheck:
         check = check_plan(
             self.method,
@@ -307,7 +316,7 @@ Set the experiment the chosen method needs, then start it.
             self.query_one(f"#field-{DURATION}", Input).value,
             self.query_one(f"#field-{SAMPLE_PERIOD}", Input).value,
             self.tdid.workbench.plant.info,
-            {key: self.query_one(f"#field-{key}", Input).value for key in SAFETY_FIELDS},
+            self._safety_values(),
         )
         self.errors = check.errors
         for widget in self.query(".setup-error").results(Static):
@@ -365,7 +374,7 @@ Set the experiment the chosen method needs, then start it.
                 self.query_one(f"#field-{first}", Input).focus()
             self.notify(check.errors[first], title="Cannot start", severity="error", timeout=4)
             return
-        self.tdid.remember_plan(check.plan, self._values())
+        self.tdid.remember_plan(check.plan, self._values(), self._safety_values())
         self.tdid.start_run(check.plan)
 
     def action_choose_method(self) -> None:

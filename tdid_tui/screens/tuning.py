@@ -15,6 +15,7 @@ from textual.screen import ModalScreen
 from textual.widgets import Footer, Static
 
 from engine.errors import TdidValueError
+from engine.tuning.presentation import ControllerUnits, controller_action, written_parameters
 from tdid_tui.widgets.signal_plot import Series, SignalPlot
 from tdid_tui.widgets.suggestion_table import format_number, format_range
 
@@ -23,19 +24,57 @@ if TYPE_CHECKING:
     from tdid_tui.app import TdidApp
 
 
-def suggestion_lines(suggestion: Mapping[str, Any]) -> list[str]:
-    """The suggestion as lines: rule, source, settings, validity, metrics, warnings."""
+def written_text(suggestion: Mapping[str, Any], units: ControllerUnits) -> str:
+    """The controller as the operator types it in: ``Kc = 1.9 V/V   Ti = 0.89 s``."""
+    try:
+        parameters = written_parameters(suggestion, units)
+    except TdidValueError:
+        return "   ".join(
+            f"{key} = {format_number(suggestion.get(key))}{'' if key == 'Kc' else ' s'}"
+            for key in ("Kc", "Ti", "Td")
+        )
+    cells = []
+    for parameter in parameters:
+        if parameter.value is None:
+            continue
+        unit = f" {parameter.unit}" if parameter.unit else ""
+        cells.append(f"{parameter.name} = {format_number(parameter.value)}{unit}")
+    return "   ".join(cells)
+
+
+def suggestion_lines(
+    suggestion: Mapping[str, Any], units: ControllerUnits | None = None
+) -> list[str]:
+    """The suggestion as lines: rule, source, settings in the operator's structure and units
+    (and the rule's own ideal form when they differ), validity, metrics, warnings."""
+    units = ControllerUnits() if units is None else units
+    structure = suggestion.get("structure", "?")
     lines = [
         f"[b]{suggestion.get('name', suggestion.get('id'))}[/b]",
         f"Source: {suggestion.get('source', '?')}",
-        f"{suggestion.get('controller', '?')} controller, {suggestion.get('structure', '?')} form,"
-        f" objective {suggestion.get('objective', '?')}",
+        f"{suggestion.get('controller', '?')} controller, objective"
+        f" {suggestion.get('objective', '?')}",
         "",
-        f"Kc = {format_number(suggestion.get('Kc'))}   Ti = {format_number(suggestion.get('Ti'))} s"
-        f"   Td = {format_number(suggestion.get('Td'))} s",
-        f"Valid for d/τ {format_range(suggestion.get('valid_range') or [None, None])}:"
-        f" {'applies' if suggestion.get('applicable') else 'OUTSIDE its range'}",
+        f"[b]{structure} form[/b]: {written_text(suggestion, units)}"
+        f"   ({controller_action(suggestion)} acting)",
     ]
+    plain = ControllerUnits(input_unit=units.input_unit, output_unit=units.output_unit)
+    ideal = suggestion.get("ideal")
+    if (structure != "ideal" or units.time_unit != "s" or units.normalised) and isinstance(
+        ideal, Mapping
+    ):
+        lines.append(
+            "  = ideal form in engineering units: " + written_text({"settings": ideal}, plain)
+        )
+    missing = units.missing_spans()
+    if missing:
+        lines.append(f"  ({missing})")
+    if suggestion.get("conversion_error"):
+        lines.append(f"[b]⚠[/b] {suggestion['conversion_error']}")
+    lines.append(
+        f"Valid for d/τ {format_range(suggestion.get('valid_range') or [None, None])}:"
+        f" {'applies' if suggestion.get('applicable') else 'OUTSIDE its range'}"
+    )
     metrics = suggestion.get("metrics") or {}
     if metrics:
         lines.append("")
@@ -63,12 +102,13 @@ class TuningScreen(ModalScreen[int | None]):
     HELP = """\
 # Tuning suggestion
 
-The rule's controller for the identified model, in its own structure, with the range of d/τ it
-was derived for. The closed-loop figures are for the loop of this controller around the model
-with its exact dead time: a unit setpoint step and a unit load step at the plant input. Ms is
-the peak sensitivity (below 2 is robust), GM the gain margin (a ratio), PM the phase margin,
-DM the delay margin in seconds; the IAE ratio compares the load IAE with the best controller of
-the same type with Ms ≤ 1.4 (1.0 = that optimum).
+The rule's controller for the identified model, written for your controller (structure, time
+unit and gain form from the settings, F7), with the same controller in the ideal form in
+engineering units, and the range of d/τ it was derived for. The closed-loop figures are for the
+loop of this controller around the model with its exact dead time: a unit setpoint step and a
+unit load step at the plant input. Ms is the peak sensitivity (below 2 is robust), GM the gain
+margin (a ratio), PM the phase margin, DM the delay margin in seconds; the IAE ratio compares
+the load IAE with the best controller of the same type with Ms ≤ 1.4 (1.0 = that optimum).
 
 The plot previews both responses. **R** records this tuning as the one chosen, in the session
 file of the model; **Esc** goes back.
@@ -86,9 +126,12 @@ PI), a closed-loop test per round, until the model changes by less than 5 %.
         session_path: Path | None = None,
         preview: StepResponses | None = None,
         model: Any = None,
+        units: ControllerUnits | None = None,
     ) -> None:
         super().__init__()
         self.suggestion = suggestion
+        #: The operator's controller the settings are written for.
+        self.units = ControllerUnits() if units is None else units
         self.model_id = model_id
         self.session_path = session_path
         self.preview = preview
@@ -98,7 +141,9 @@ PI), a closed-loop test per round, until the model changes by less than 5 %.
     def compose(self) -> ComposeResult:
         with Vertical(id="tuning-body"):
             with VerticalScroll(id="tuning-scroll"):
-                yield Static("\n".join(suggestion_lines(self.suggestion)), id="tuning-text")
+                yield Static(
+                    "\n".join(suggestion_lines(self.suggestion, self.units)), id="tuning-text"
+                )
             if self.preview is not None:
                 yield SignalPlot("Closed loop: setpoint and load steps", "y", id="tuning-plot")
             else:
@@ -130,6 +175,8 @@ PI), a closed-loop test per round, until the model changes by less than 5 %.
                 self.suggestion,
                 note="chosen in the console",
                 session_path=self.session_path,
+                written=f"{self.suggestion.get('structure', '?')} form: "
+                + written_text(self.suggestion, self.units),
             )
         except TdidValueError as error:
             self.notify(str(error), title="Not recorded", severity="error")

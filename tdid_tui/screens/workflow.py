@@ -264,24 +264,41 @@ def analyse(data: ExperimentData, method: str, *, save: ModelSaver | None = None
     return Analysis(method=method, result=result, error=None, model_id=model_id)
 
 
-def tuning_for(analysis: Analysis) -> tuple[list[dict[str, Any]], float | None]:
-    """Suggestion dicts and d/τ for the model of an analysis (empty when it failed)."""
+def tuning_for(
+    analysis: Analysis, structure: str | None = None
+) -> tuple[list[dict[str, Any]], float | None]:
+    """Suggestion dicts and d/τ for the model of an analysis (empty when it failed).
+
+    ``structure`` is the operator's controller (``ideal``, ``series``, ``parallel``): every
+    suggestion is converted to it where the conversion exists (:func:`engine.tuning.suggest`).
+    """
     if analysis.result is None:
         return [], None
     model = analysis.result.model
     try:
-        suggestions = [s.as_dict() for s in suggest(model)]
+        suggestions = [s.as_dict() for s in suggest(model, structure=structure)]
     except TdidValueError:
         suggestions = []
     return suggestions, dead_time_ratio(model)
 
 
-def rule_settings(model: Any) -> dict[str, PIDSettings]:
-    """The ideal-form controller of every rule for ``model`` (rule id -> settings)."""
+def ideal_settings(suggestion: Mapping[str, Any]) -> PIDSettings | None:
+    """The suggestion's controller in the ideal form (exactly equal to the one shown, in
+    whatever structure), for simulating the loop; None when the dict has none."""
+    ideal = suggestion.get("ideal")
+    if not isinstance(ideal, Mapping) or ideal.get("Kc") is None:
+        return None
     try:
-        return {s.rule.id: s.settings for s in suggest(model)}
-    except TdidValueError:
-        return {}
+        return PIDSettings(
+            Kc=float(ideal["Kc"]),
+            Ti=None if ideal.get("Ti") is None else float(ideal["Ti"]),
+            Td=float(ideal.get("Td") or 0.0),
+            N=float(ideal.get("N") or 10.0),
+            b=float(ideal.get("b", 1.0)),
+            c=float(ideal.get("c", 0.0)),
+        )
+    except (TdidValueError, TypeError, ValueError):
+        return None
 
 
 def closed_loop_preview(model: Any, settings: PIDSettings) -> StepResponses | None:
@@ -454,6 +471,8 @@ class Workbench:
         #: The last model identified from a run of this console, and its experiment number:
         #: the next plan's prior (a better time scale than the plant's default prior).
         self.last_model: tuple[Any, int | None] | None = None
+        #: The operator's controller structure the suggestions are written in (a setting).
+        self.controller_structure: str = "ideal"
 
     def observe_at_rest(
         self, cancel: threading.Event, seconds: float = OBSERVE_SECONDS
@@ -589,7 +608,7 @@ class Workbench:
         )
         if outcome.analysis.result is not None:
             self.last_model = (outcome.analysis.result.model, experiment_id)
-        outcome.suggestions, outcome.ratio = tuning_for(outcome.analysis)
+        outcome.suggestions, outcome.ratio = tuning_for(outcome.analysis, self.controller_structure)
         return outcome
 
     def _model_saver(self, path: Path, experiment_id: int | None) -> ModelSaver:
@@ -625,6 +644,13 @@ class Workbench:
         outcome.compared = True
         return outcome.comparisons
 
+    def retune(self, outcome: RunOutcome) -> list[dict[str, Any]]:
+        """The outcome's suggestions again, in the current controller structure, without
+        metrics (the operator changed the structure: :meth:`evaluate` judges them again)."""
+        outcome.suggestions, outcome.ratio = tuning_for(outcome.analysis, self.controller_structure)
+        outcome.evaluated = False
+        return outcome.suggestions
+
     def evaluate(self, outcome: RunOutcome) -> list[dict[str, Any]]:
         """Judge every suggestion in closed loop around the model (Ms, margins, IAE, ratio to the
         best achievable, ±20 % model-error corners), re-ranked; kept on the outcome.
@@ -637,13 +663,17 @@ class Workbench:
             return outcome.suggestions
         from engine.tuning.evaluation import suggest_with_metrics
 
+        structure = self.controller_structure
         try:
-            judged = suggest_with_metrics(result.model)
+            judged = suggest_with_metrics(result.model, structure=structure)
         except TdidValueError:
             judged = []
-        outcome.suggestions = [suggestion.as_dict() for suggestion in judged]
-        outcome.evaluated = True
-        return outcome.suggestions
+        suggestions = [suggestion.as_dict() for suggestion in judged]
+        if structure == self.controller_structure:
+            # Not when the operator changed the structure meanwhile: a later call judges those.
+            outcome.suggestions = suggestions
+            outcome.evaluated = True
+        return suggestions
 
     @contextmanager
     def session_for(self, path: Path) -> Iterator[Session]:
@@ -708,7 +738,7 @@ class Workbench:
         outcome.analysis = analyse(
             outcome.data, method, save=self._model_saver(Path(path), experiment_id)
         )
-        outcome.suggestions, outcome.ratio = tuning_for(outcome.analysis)
+        outcome.suggestions, outcome.ratio = tuning_for(outcome.analysis, self.controller_structure)
         return outcome
 
     def iterate(
@@ -850,9 +880,22 @@ class Workbench:
         note: str | None = None,
         *,
         session_path: Path | None = None,
+        written: str | None = None,
     ) -> int:
-        """Store the tuning the operator chose, in the session file of its model."""
-        settings = {k: suggestion.get(k) for k in ("controller", "structure", "Kc", "Ti", "Td")}
+        """Store the tuning the operator chose, in the session file of its model.
+
+        The settings are those of the structure the suggestion is written in (Kc, Ti, Td, N or
+        Kp, Ki, Kd, Tf, with b and c; engineering units, seconds), and ``written`` is the same
+        controller as the operator's controller takes it (e.g. ``PB = 88 %, Ti = 0.015 min``).
+        """
+        settings: dict[str, Any] = {
+            k: suggestion.get(k) for k in ("controller", "structure", "Kc", "Ti", "Td")
+        }
+        native = suggestion.get("settings")
+        if isinstance(native, Mapping):
+            settings.update(native)
+        if written:
+            settings["written"] = written
         with self._io, self.session_for(session_path or self.store.path) as session:
             return session.save_tuning(model_id, str(suggestion["id"]), settings, note)
 
@@ -989,9 +1032,12 @@ def _parse_number(text: str) -> float:
 
 #: Safety fields of the setup form: key -> (label, unit template). Empty means "no limit".
 SAFETY_FIELDS: dict[str, tuple[str, str]] = {
+    "input_min": ("Input at least", "{input}"),
+    "input_max": ("Input at most", "{input}"),
+    "max_input_rate": ("Max input rate", "{input}/s"),
     "output_high": ("Trip if output above", "{output}"),
     "output_low": ("Trip if output below", "{output}"),
-    "max_input_rate": ("Max input rate", "{input}/s"),
+    "max_output_rate": ("Trip if output rises", "{output}/s"),
 }
 
 
@@ -1000,8 +1046,15 @@ def safety_label(key: str, input_unit: str, output_unit: str) -> str:
     return f"{label} [{unit.format(input=input_unit, output=output_unit)}]"
 
 
-def check_safety(values: Mapping[str, str]) -> tuple[SafetyLimits, dict[str, str]]:
-    """The run's safety limits from the optional safety fields, and the field errors."""
+def check_safety(
+    values: Mapping[str, str], info: Any = None
+) -> tuple[SafetyLimits, dict[str, str]]:
+    """The run's safety limits from the optional safety fields, and the field errors.
+
+    The input limits (the controller's output limits, ``engine.runner.SafetyLimits``) must lie
+    inside the plant's own range and keep its operating input reachable: the run starts and
+    ends there, so a limit that excludes it would move the plant before the test begins.
+    """
     errors: dict[str, str] = {}
     numbers: dict[str, float] = {}
     for key in SAFETY_FIELDS:
@@ -1012,16 +1065,38 @@ def check_safety(values: Mapping[str, str]) -> tuple[SafetyLimits, dict[str, str
             numbers[key] = _parse_number(text)
         except ValueError:
             errors[key] = f"{text!r} is not a number (leave empty for no limit)"
-    if "max_input_rate" in numbers and numbers["max_input_rate"] <= 0.0:
-        errors["max_input_rate"] = "must be > 0 (leave empty for no limit)"
+    for key in ("max_input_rate", "max_output_rate"):
+        if key in numbers and numbers[key] <= 0.0:
+            errors[key] = "must be > 0 (leave empty for no limit)"
     high, low = numbers.get("output_high"), numbers.get("output_low")
     if high is not None and low is not None and low >= high:
         errors["output_low"] = f"must be below the high trip ({high:g})"
+    lowest, highest = numbers.get("input_min"), numbers.get("input_max")
+    if lowest is not None and highest is not None and lowest >= highest:
+        errors["input_min"] = f"must be below the upper input limit ({highest:g})"
+    if info is not None:
+        unit = info.input_unit
+        for key, value in (("input_min", lowest), ("input_max", highest)):
+            if value is None or key in errors:
+                continue
+            if not info.input_min <= value <= info.input_max:
+                errors[key] = (
+                    f"outside the plant's range {info.input_min:g}–{info.input_max:g} {unit}"
+                )
+        if lowest is not None and "input_min" not in errors and lowest > info.operating_input:
+            errors["input_min"] = f"above the input at rest ({info.operating_input:g} {unit})"
+        if highest is not None and "input_max" not in errors and highest < info.operating_input:
+            errors["input_max"] = f"below the input at rest ({info.operating_input:g} {unit})"
     if errors:
         return SafetyLimits(), errors
     return (
         SafetyLimits(
-            output_high=high, output_low=low, max_input_rate=numbers.get("max_input_rate")
+            input_min=lowest,
+            input_max=highest,
+            output_high=high,
+            output_low=low,
+            max_input_rate=numbers.get("max_input_rate"),
+            max_output_rate=numbers.get("max_output_rate"),
         ),
         {},
     )
@@ -1047,7 +1122,7 @@ def check_plan(
         info: the plant's :class:`~engine.plant.PlantInfo` (limits and operating point).
         safety_values: the optional safety fields (:data:`SAFETY_FIELDS`).
     """
-    safety, errors = check_safety(safety_values or {})
+    safety, errors = check_safety(safety_values or {}, info)
     numbers: dict[str, float] = {}
     for key, text in values.items():
         text = text.strip()
@@ -1085,19 +1160,20 @@ def check_plan(
             errors["sample_period"] = f"gives more than {MAX_SAMPLES} samples; make it longer"
     if "start" in numbers and duration is not None and numbers["start"] >= duration:
         errors.setdefault("start", f"must be before the end of the run ({duration:g} s)")
+    # The run's own input limits (safety fields) narrow the plant's: a step or relay level
+    # beyond them would be clipped, and the method would see a smaller test than planned.
+    lowest = info.input_min if safety.input_min is None else safety.input_min
+    highest = info.input_max if safety.input_max is None else safety.input_max
     if "amplitude" in numbers and kind in ("step", "pulse"):
         target = info.operating_input + numbers["amplitude"]
-        if not info.input_min <= target <= info.input_max:
+        if not lowest <= target <= highest:
             unit = info.input_unit
             errors.setdefault(
-                "amplitude",
-                f"goes to {target:g} {unit}; limits {info.input_min:g}–{info.input_max:g} {unit}",
+                "amplitude", f"goes to {target:g} {unit}; limits {lowest:g}–{highest:g} {unit}"
             )
     for key in ("high", "low", "offset"):
-        if key in numbers and not info.input_min <= numbers[key] <= info.input_max:
-            errors.setdefault(
-                key, f"outside the input limits {info.input_min:g}–{info.input_max:g}"
-            )
+        if key in numbers and not lowest <= numbers[key] <= highest:
+            errors.setdefault(key, f"outside the input limits {lowest:g}–{highest:g}")
     text = spec_text(kind, values)
     if not errors:
         try:

@@ -1,4 +1,7 @@
-"""The table of tuning suggestions for an identified model (``Suggestion.as_dict()`` rows)."""
+"""The table of tuning suggestions for an identified model (``Suggestion.as_dict()`` rows),
+in the operator's controller structure and units, with as many metric columns as the width
+allows (at 80 columns the most telling ones; more on a larger terminal).
+"""
 
 from __future__ import annotations
 
@@ -6,11 +9,15 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from textual import events
 from textual.message import Message
 from textual.widgets import DataTable
 
+from engine.errors import TdidValueError
+from engine.tuning.presentation import ControllerUnits, select_for_objective, written_parameters
+
 #: Metric keys shown as columns when the tuning engine provides them, with their headers, in
-#: this order. Any other metric is shown in the suggestion's detail view.
+#: the order they are shown. Any other metric is shown in the suggestion's detail view.
 METRIC_COLUMNS: tuple[tuple[str, str], ...] = (
     ("Ms", "Ms"),
     ("GM", "GM"),
@@ -19,6 +26,20 @@ METRIC_COLUMNS: tuple[tuple[str, str], ...] = (
     ("overshoot_percent", "OS %"),
     ("IAE_load_ratio_to_optimum", "÷best"),
 )
+#: Which metric columns go first when the width is short: robustness (Ms), the ratio to the
+#: best achievable, the load IAE, then the margins and the overshoot.
+METRIC_PRIORITY: tuple[str, ...] = (
+    "Ms",
+    "IAE_load_ratio_to_optimum",
+    "IAE_load",
+    "PM_deg",
+    "overshoot_percent",
+    "GM",
+)
+#: Each cell has one column of padding either side (DataTable's default cell_padding).
+CELL_PADDING = 2
+#: The vertical scroll bar.
+SCROLLBAR = 2
 
 
 def format_number(value: Any, digits: int = 4) -> str:
@@ -47,6 +68,17 @@ def format_range(bounds: Sequence[float | None]) -> str:
     return f"{format_number(low, 3)}–{format_number(high, 3)}"
 
 
+def parameter_header(name: str, unit: str, gain_unit: str) -> str:
+    """Column header of a controller parameter: the name and the time unit or %; a gain's
+    own unit (V/V, %/%) goes in the table's title instead, to keep the column narrow."""
+    if name in ("Kc", "Kp") or not unit:
+        return name
+    if name in ("Ki", "Kd"):
+        # "V/V/min" or "V/V·min": only the time part is new.
+        return f"{name} {unit.removeprefix(gain_unit or 'gain')}"
+    return f"{name} {unit}"
+
+
 class SuggestionTable(DataTable[str]):
     """Tuning suggestions, one row per rule; Enter on a row posts :class:`Chosen`."""
 
@@ -72,32 +104,137 @@ class SuggestionTable(DataTable[str]):
     def __init__(self, *, id: str | None = None, classes: str | None = None) -> None:
         super().__init__(id=id, classes=classes, cursor_type="row", zebra_stripes=True)
         self.suggestions: list[Mapping[str, Any]] = []
+        self.units = ControllerUnits()
+        #: Metric keys shown as columns (the rest did not fit the width).
+        self.metric_columns: list[str] = []
+        self._source: Sequence[Mapping[str, Any]] = []
+        self._controller = "all"
+        self._objective: str | None = None
+        self._shown_width = 0
 
-    def show(self, suggestions: Sequence[Mapping[str, Any]], controller: str = "all") -> None:
-        """Fill the table; ``controller`` (``P``, ``PI``, ``PID`` or ``all``) filters the rows."""
-        self.clear(columns=True)
-        rows = [s for s in suggestions if controller == "all" or s.get("controller") == controller]
+    def show(
+        self,
+        suggestions: Sequence[Mapping[str, Any]],
+        controller: str = "all",
+        *,
+        units: ControllerUnits | None = None,
+        objective: str | None = None,
+    ) -> None:
+        """Fill the table.
+
+        Args:
+            suggestions: ``Suggestion.as_dict()`` rows, best first.
+            controller: ``P``, ``PI``, ``PID`` or ``all``: keep that controller type.
+            units: the operator's controller units (default: engineering units, seconds).
+            objective: objective text (``servo``, ``regulator,robust``...): keep the rules
+                designed for it, best first (:func:`select_for_objective`); None keeps all.
+        """
+        self._source = suggestions
+        self._controller = controller
+        self._objective = objective
+        if units is not None:
+            self.units = units
+        self._fill()
+
+    def _rows(self) -> list[Mapping[str, Any]]:
+        rows = [
+            s
+            for s in self._source
+            if self._controller == "all" or s.get("controller") == self._controller
+        ]
+        return list(select_for_objective(rows, self._objective))
+
+    def _cells(self, suggestion: Mapping[str, Any]) -> list[str]:
+        try:
+            written = written_parameters(suggestion, self.units)[:3]
+            values = [format_number(p.value) for p in written]
+        except TdidValueError:
+            values = [format_number(suggestion.get(k)) for k in ("Kc", "Ti", "Td")]
+        kind = str(suggestion.get("controller", "?"))
+        if suggestion.get("conversion_error"):
+            # Not realisable in the operator's structure: shown in the rule's own form.
+            kind += "*"
+        return [
+            str(suggestion.get("id", "?")),
+            kind,
+            *values,
+            "yes" if suggestion.get("applicable") else "NO",
+        ]
+
+    def _headers(self, rows: Sequence[Mapping[str, Any]]) -> list[str]:
+        sample = next((s for s in rows if not s.get("conversion_error")), None)
+        names = ["Kc", "Ti s", "Td s"]
+        if sample is not None:
+            try:
+                written = written_parameters(sample, self.units)[:3]
+                gain_unit = self.units.gain_unit
+                names = [parameter_header(p.name, p.unit, gain_unit) for p in written]
+            except TdidValueError:
+                pass
+        return ["Rule", "Type", *names, "Fits"]
+
+    def _fill(self) -> None:
+        rows = self._rows()
         self.suggestions = rows
-        present = [
-            (key, header)
+        headers = self._headers(rows)
+        base_cells = [self._cells(s) for s in rows]
+        widths = [
+            max([len(header), *(len(cells[i]) for cells in base_cells)]) + CELL_PADDING
+            for i, header in enumerate(headers)
+        ]
+        available = (self.size.width or 80) - SCROLLBAR
+        used = sum(widths)
+        present = {
+            key: header
             for key, header in METRIC_COLUMNS
             if any(key in (s.get("metrics") or {}) for s in rows)
-        ]
-        self.add_columns("Rule", "Type", "Kc", "Ti s", "Td s", "d/τ range", "Fits")
-        self.add_columns(*(header for _, header in present))
-        for index, suggestion in enumerate(rows):
+        }
+        chosen: list[str] = []
+        range_cells = [format_range(s.get("valid_range") or [None, None]) for s in rows]
+        for key in METRIC_PRIORITY:
+            if key not in present:
+                continue
+            width = (
+                max(
+                    [
+                        len(present[key]),
+                        *(len(format_number(m, 3)) for m in self._metric(rows, key)),
+                    ]
+                )
+                + CELL_PADDING
+            )
+            if used + width <= available:
+                chosen.append(key)
+                used += width
+        range_width = max([len("d/τ range"), *(len(c) for c in range_cells)]) + CELL_PADDING
+        show_range = used + range_width <= available
+        self.metric_columns = [key for key, _ in METRIC_COLUMNS if key in chosen]
+        self._shown_width = self.size.width
+        cursor = self.cursor_row
+        self.clear(columns=True)
+        self.add_columns(*headers)
+        if show_range:
+            self.add_column("d/τ range")
+        self.add_columns(*(present[key] for key in self.metric_columns))
+        for index, (suggestion, cells) in enumerate(zip(rows, base_cells, strict=True)):
             metrics = suggestion.get("metrics") or {}
             self.add_row(
-                str(suggestion.get("id", "?")),
-                str(suggestion.get("controller", "?")),
-                format_number(suggestion.get("Kc")),
-                format_number(suggestion.get("Ti")),
-                format_number(suggestion.get("Td")),
-                format_range(suggestion.get("valid_range") or [None, None]),
-                "yes" if suggestion.get("applicable") else "NO",
-                *(format_number(metrics.get(key), 3) for key, _ in present),
+                *cells,
+                *([range_cells[index]] if show_range else []),
+                *(format_number(metrics.get(key), 3) for key in self.metric_columns),
                 key=str(index),
             )
+        if rows:
+            self.move_cursor(row=min(max(cursor, 0), len(rows) - 1))
+
+    @staticmethod
+    def _metric(rows: Sequence[Mapping[str, Any]], key: str) -> list[Any]:
+        return [(s.get("metrics") or {}).get(key) for s in rows]
+
+    def on_resize(self, event: events.Resize) -> None:
+        """A wider or narrower terminal: choose the metric columns again."""
+        if event.size.width != self._shown_width and self._source:
+            self._fill()
 
     def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
         event.stop()

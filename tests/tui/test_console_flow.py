@@ -87,7 +87,10 @@ async def test_whole_flow_step_to_model_to_tuning(tmp_path: Path) -> None:
         # SIMC with τc = d: Ms about 1.6 (Skogestad 2003); the engine's own figure is shown.
         assert simc["metrics"]["Ms"] == pytest.approx(1.6, abs=0.15)
         headers = [str(column.label) for column in table.columns.values()]
-        assert "Ms" in headers and "PM°" in headers
+        # At 80 columns the most telling metrics fit without scrolling sideways (the rest are
+        # in the details and on a wider terminal: test_console_tuning_units).
+        assert "Ms" in headers and "÷best" in headers
+        assert table.virtual_size.width <= table.size.width
         assert "computing" not in static_text(app, "#results-tuning-title")
         assert "session.tdid" in static_text(app, "#results-run")
         await pilot.press("ctrl+q")
@@ -269,7 +272,7 @@ async def test_filter_suggestions_by_controller(tmp_path: Path) -> None:
         assert {s["id"] for s in table.suggestions} == {
             s["id"] for s in everything if s["controller"] == "PI"
         }
-        assert "PI only" in static_text(app, "#results-tuning-title")
+        assert "only PI" in static_text(app, "#results-tuning-title")
 
 
 @pytest.fixture

@@ -165,12 +165,70 @@ def test_safety_fields_build_the_limits() -> None:
     assert check.plan.safety.max_input_rate == 2.0
 
 
+def test_output_limits_and_rate_of_rise_reach_the_run() -> None:
+    safety = {"input_min": "1", "input_max": "6", "max_output_rate": "0.5"}
+    check = check_plan("two-point", "step", {"amplitude": "1"}, "6", "0.02", PT326, safety)
+    assert check.plan is not None
+    limits = check.plan.safety
+    assert (limits.input_min, limits.input_max, limits.max_output_rate) == (1.0, 6.0, 0.5)
+
+
+def test_a_step_beyond_the_runs_input_limit_is_refused() -> None:
+    """2.5 V at rest + 1 V = 3.5 V, above a 3 V limit: the step would be clipped."""
+    safety = {"input_max": "3"}
+    check = check_plan("two-point", "step", {"amplitude": "1"}, "6", "0.02", PT326, safety)
+    assert check.plan is None
+    assert "limits 0–3 V" in check.errors["amplitude"]
+
+
+def test_tuning_and_safety_settings_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "console.json"
+    settings = ConsoleSettings(
+        controller_structure="parallel",
+        time_unit="min",
+        gain_form="band",
+        output_span=10.0,
+        objective="load, robust",
+        safety_limits={"pt326": {"output_high": 8.0, "input_max": 7.5}},
+    )
+    assert save_settings(settings, path) is None
+    assert load_settings(path) == (settings, None)
+
+
+def test_bad_tuning_settings_keep_their_defaults(tmp_path: Path) -> None:
+    path = tmp_path / "console.json"
+    path.write_text(
+        json.dumps(
+            {
+                "controller_structure": "cascade",
+                "time_unit": "hours",
+                "gain_form": "band",
+                "output_span": 0,
+                "safety_limits": {"pt326": {"output_high": "hot"}},
+            }
+        )
+    )
+    settings, note = load_settings(path)
+    assert settings.controller_structure == "ideal" and settings.time_unit == "s"
+    assert settings.gain_form == "band"
+    assert settings.output_span is None and settings.safety_limits == {}
+    assert note is not None
+    for name in ("controller_structure", "time_unit", "output_span", "safety_limits"):
+        assert name in note
+
+
 @pytest.mark.parametrize(
     ("values", "key", "message"),
     [
         ({"output_high": "hot"}, "output_high", "'hot' is not a number"),
         ({"output_high": "3", "output_low": "3"}, "output_low", "below the high trip"),
         ({"max_input_rate": "0"}, "max_input_rate", "must be > 0"),
+        ({"max_output_rate": "-1"}, "max_output_rate", "must be > 0"),
+        ({"input_min": "3", "input_max": "2"}, "input_min", "below the upper input limit"),
+        # The PT326's range is 0–10 V and it rests at 2.5 V.
+        ({"input_max": "12"}, "input_max", "outside the plant's range 0–10 V"),
+        ({"input_min": "3"}, "input_min", "above the input at rest (2.5 V)"),
+        ({"input_max": "2"}, "input_max", "below the input at rest (2.5 V)"),
     ],
 )
 def test_bad_safety_values_are_named(values: dict[str, str], key: str, message: str) -> None:
