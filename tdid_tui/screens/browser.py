@@ -222,7 +222,12 @@ console saves its sessions). Type another folder or a file and press **Enter**.
             if choice is not None and choice.method in load_all():
                 self.tdid.browser_method = choice.method
                 if self.opened is not None:
+                    # The list is rebuilt for the new method's status line; the experiment the
+                    # operator highlighted stays highlighted (Enter identifies that one).
+                    table = self.query_one("#browser-table", DataTable)
+                    row = table.cursor_row
                     self.show_session(self.opened)
+                    table.move_cursor(row=row)
 
         self.app.push_screen(MethodScreen(self.method, runnable_only=False), chosen)
 
