@@ -140,12 +140,27 @@ def collect(session: Session) -> list[ReportSection]:
     ]
 
 
-def _model_line(model: dict[str, Any]) -> str:
-    return ", ".join(
-        f"{key} = {value:.4g}" if isinstance(value, float) else f"{key} = {value}"
-        for key, value in model.items()
-        if key != "structure"
-    )
+def _model_line(result: dict[str, Any]) -> str:
+    """The model's parameters, each with its standard deviation when one is stored: the
+    bootstrap or Jacobian figure under ``uncertainty``, else the method's ``parameter_std``."""
+    model = result.get("model", {})
+    uncertainty = result.get("uncertainty") or {}
+    spread = uncertainty.get("std") or result.get("parameter_std") or {}
+    cells = []
+    for key, value in model.items():
+        if key == "structure":
+            continue
+        text = f"{key} = {value:.4g}" if isinstance(value, float) else f"{key} = {value}"
+        std = spread.get(key)
+        if isinstance(std, int | float) and not isinstance(std, bool) and math.isfinite(std):
+            text += f" ± {std:.2g}"
+        cells.append(text)
+    line = ", ".join(cells)
+    if spread:
+        source = uncertainty.get("source", "method")
+        count = uncertainty.get("replicates")
+        line += f" (± 1σ, {source}" + (f", {count} replicates)" if count else ")")
+    return line
 
 
 #: Columns of a gain-schedule table in the report (like Kealy 2003, Tables 2.3–2.5).
@@ -266,7 +281,7 @@ def markdown_report(session: Session) -> str:
                 structure = result.get("model", {}).get("structure", "?")
                 lines.append(
                     f"| {model.id} ({structure}) | {model.method} | "
-                    f"{_model_line(result.get('model', {}))} | {fit_text} | {warnings} |"
+                    f"{_model_line(result)} | {fit_text} | {warnings} |"
                 )
             lines.append("")
     for schedule in session.schedules():
@@ -311,7 +326,7 @@ def html_report(session: Session) -> str:
             fit = result.get("fit", {})
             body.append(
                 f"<h3>Model {model.id} by {html.escape(model.method)}</h3><p>"
-                f"{html.escape(_model_line(result.get('model', {})))}; fit "
+                f"{html.escape(_model_line(result))}; fit "
                 f"{fit.get('nrmse_percent', float('nan')):.2f} %, SSE {fit.get('sse', 0.0):.4g}</p>"
             )
             for warning in result.get("warnings", []):

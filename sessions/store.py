@@ -465,6 +465,26 @@ class Session:
         assert cursor.lastrowid is not None
         return int(cursor.lastrowid)
 
+    def add_uncertainty(self, model_id: int, uncertainty: dict[str, Any]) -> None:
+        """Attach the parameter uncertainty of a stored model (``Uncertainty.as_dict()``, from
+        ``engine.identification.uncertainty``) to its result, under ``uncertainty``.
+
+        Raises:
+            SessionError: no model ``model_id`` in this session.
+        """
+        with _transaction(self._connection):
+            row = self._connection.execute(
+                "SELECT result_json FROM models WHERE id = ?", (model_id,)
+            ).fetchone()
+            if row is None:
+                raise SessionError(f"no model {model_id} in {self.path}")
+            result = json.loads(row[0])
+            result["uncertainty"] = uncertainty
+            self._connection.execute(
+                "UPDATE models SET result_json = ? WHERE id = ?",
+                (json.dumps(result, default=_json_default), model_id),
+            )
+
     def save_tuning(
         self, model_id: int | None, rule_id: str, settings: dict[str, Any], note: str | None = None
     ) -> int:

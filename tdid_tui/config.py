@@ -37,6 +37,9 @@ class ConsoleSettings:
         planned_defaults: watch the plant at rest for a couple of seconds and fill the
             experiment form with the planner's settings (engine.planning: sizes from the noise,
             closed-loop settings from a prior model, duration from the time scale).
+        parameter_uncertainty: estimate the spread of the model's parameters after a run
+            (the method's Jacobian errors, else a bootstrap that re-runs the method on
+            resampled records: up to about a second, in the background).
         controller_structure: the operator's controller, ``ideal``, ``series`` or
             ``parallel``: tuning suggestions are converted to it.
         time_unit: ``s`` or ``min``, the unit the controller takes Ti and Td in.
@@ -62,6 +65,7 @@ class ConsoleSettings:
     theme: str = "textual-dark"
     tuning_metrics: bool = True
     planned_defaults: bool = True
+    parameter_uncertainty: bool = True
     controller_structure: str = "ideal"
     time_unit: str = "s"
     gain_form: str = "engineering"

@@ -5,6 +5,7 @@ and the session file it was saved to.
 from __future__ import annotations
 
 import math
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -29,6 +30,7 @@ from tdid_tui.widgets.signal_plot import Series, SignalPlot
 from tdid_tui.widgets.suggestion_table import SuggestionTable, format_number
 
 if TYPE_CHECKING:
+    from engine.identification.uncertainty import Uncertainty
     from tdid_tui.app import TdidApp
 
 #: Unit of each model parameter; ``{gain}`` is output unit per input unit.
@@ -51,8 +53,19 @@ def display_path(path: Path) -> str:
         return str(path)
 
 
-def model_lines(analysis: Analysis, input_unit: str, output_unit: str) -> list[str]:
-    """The identified model as lines of text: structure, parameters with units, fit, warnings."""
+def model_lines(
+    analysis: Analysis,
+    input_unit: str,
+    output_unit: str,
+    uncertainty: Uncertainty | None = None,
+    *,
+    pending: bool = False,
+) -> list[str]:
+    """The identified model as lines of text: structure, parameters with units and their
+    spread (± 1σ from ``uncertainty``, else the method's own standard errors), fit, warnings.
+
+    ``pending``: the uncertainty is being estimated (said in place of its source line).
+    """
     info = load_all().get(analysis.method)
     name = info.name if info is not None else analysis.method
     result = analysis.result
@@ -67,7 +80,9 @@ def model_lines(analysis: Analysis, input_unit: str, output_unit: str) -> list[s
         if key == "structure" or not isinstance(value, int | float):
             continue
         unit = PARAMETER_UNITS.get(key, "").format(gain=gain_unit)
-        std = result.parameter_std.get(key)
+        std = (
+            uncertainty.std.get(key) if uncertainty is not None else result.parameter_std.get(key)
+        )
         spread = f" ± {format_number(std, 2)}" if std is not None and math.isfinite(std) else ""
         label = PARAMETER_NAMES.get(key, key)
         lines.append(f"  {label:<3} = {format_number(value)}{spread} {unit}".rstrip())
@@ -77,11 +92,24 @@ def model_lines(analysis: Analysis, input_unit: str, output_unit: str) -> list[s
     ratio = dead_time_ratio(result.model)
     if ratio is not None:
         lines.append(f"  d/τ = {format_number(ratio, 3)}")
+    if uncertainty is not None and uncertainty.std:
+        how = (
+            f"bootstrap, {uncertainty.replicates} runs"
+            if uncertainty.source == "bootstrap"
+            else "the method's Jacobian"
+        )
+        failed = f", {uncertainty.failures} failed" if uncertainty.failures else ""
+        lines.append(f"  ± 1σ from {how}{failed}")
+    elif pending:
+        lines.append("  ± 1σ: estimating…")
+    elif result.parameter_std:
+        lines.append("  ± 1σ from the method")
     lines.append(
         f"Fit [b]{result.fit.nrmse_percent:.1f} %[/b] (NRMSE, {result.fit.samples} samples)"
     )
-    if result.warnings:
-        lines.extend(f"[b]⚠[/b] {warning}" for warning in result.warnings)
+    warnings = [*result.warnings, *(uncertainty.warnings if uncertainty is not None else [])]
+    if warnings:
+        lines.extend(f"[b]⚠[/b] {warning}" for warning in warnings)
     else:
         lines.append("No warnings.")
     return lines
@@ -143,6 +171,9 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
         self.exported: list[Path] = []
         self._export_worker: Worker[list[Path]] | None = None
         self._metrics_worker: Worker[list[dict[str, Any]]] | None = None
+        self._uncertainty_worker: Worker[Uncertainty | None] | None = None
+        #: Stops the bootstrap when the operator leaves the screen.
+        self.uncertainty_cancel = threading.Event()
 
     @property
     def tdid(self) -> TdidApp:
@@ -153,15 +184,11 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
 
     def compose(self) -> ComposeResult:
         info = self.tdid.workbench.plant.info
-        outcome = self.outcome
         if self.objective is None:
             self.objective = self.tdid.settings.objective
         yield Header()
         with Horizontal(id="results-top"):
-            yield Static(
-                "\n".join(model_lines(outcome.analysis, info.input_unit, info.output_unit)),
-                id="results-summary",
-            )
+            yield Static("\n".join(self._model_lines()), id="results-summary")
             yield SignalPlot("Output: data and model", f"y ({info.output_unit})", id="results-plot")
         yield Static(self._run_line(), id="results-run")
         yield Static(self._tuning_title(), id="results-tuning-title")
@@ -186,6 +213,39 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
         table.focus()
         if result is not None and not self.outcome.evaluated and self.tdid.settings.tuning_metrics:
             self._metrics_worker = self.evaluate_suggestions()
+        else:
+            self._start_uncertainty()
+
+    def _model_lines(self) -> list[str]:
+        info = self.tdid.workbench.plant.info
+        return model_lines(
+            self.outcome.analysis,
+            info.input_unit,
+            info.output_unit,
+            self.outcome.uncertainty,
+            pending=self._uncertainty_worker is not None and self._uncertainty_worker.is_running,
+        )
+
+    def _start_uncertainty(self) -> None:
+        """The parameters' spread, after the metrics (one background computation at a time,
+        so the screen stays quick on a two-core plant PC)."""
+        outcome = self.outcome
+        if (
+            outcome.analysis.result is None
+            or outcome.uncertainty is not None
+            or not self.tdid.settings.parameter_uncertainty
+        ):
+            return
+        self._uncertainty_worker = self.estimate_uncertainty()
+        self.query_one("#results-summary", Static).update("\n".join(self._model_lines()))
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="uncertainty")
+    def estimate_uncertainty(self) -> Uncertainty | None:
+        """Bootstrap or Jacobian spread of the parameters (in a thread)."""
+        return self.tdid.workbench.estimate_uncertainty(self.outcome, self.uncertainty_cancel)
+
+    def on_unmount(self) -> None:
+        self.uncertainty_cancel.set()
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="metrics")
     def evaluate_suggestions(self) -> list[dict[str, Any]]:
@@ -314,7 +374,13 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
         return self.tdid.workbench.export(self.outcome)
 
     def on_worker_state_changed(self, event: Worker.StateChanged) -> None:
-        """The one place export and metrics failures are handled."""
+        """The one place export, metrics and uncertainty failures are handled."""
+        if event.worker is self._uncertainty_worker:
+            if event.state == WorkerState.ERROR:
+                self.notify(str(event.worker.error), title="No uncertainty", severity="warning")
+            if event.state in (WorkerState.SUCCESS, WorkerState.ERROR):
+                self.query_one("#results-summary", Static).update("\n".join(self._model_lines()))
+            return
         if event.worker is self._metrics_worker:
             if event.state == WorkerState.SUCCESS:
                 self._show_suggestions()
@@ -322,6 +388,7 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
                 self.notify(str(event.worker.error), title="No metrics", severity="warning")
             if event.state in (WorkerState.SUCCESS, WorkerState.ERROR):
                 self.query_one("#results-tuning-title", Static).update(self._tuning_title())
+                self._start_uncertainty()
             return
         if event.worker is not self._export_worker:
             return

@@ -37,6 +37,7 @@ CHOICE_FIELDS: dict[str, tuple[str, tuple[tuple[str, Any], ...]]] = {
     "objective": ("Tuning objective", tuple((name, name) for name in OBJECTIVE_CHOICES)),
     "tuning_metrics": ("Judge tuning in closed loop", (("yes", True), ("no", False))),
     "planned_defaults": ("Plan from the plant at rest", (("yes", True), ("no", False))),
+    "parameter_uncertainty": ("Parameter uncertainty", (("yes", True), ("no", False))),
     "theme": ("Theme", (("dark", "textual-dark"), ("light", "textual-light"))),
 }
 
@@ -177,6 +178,10 @@ normalised %/% gain, or a proportional band PB = 100 / (%/% gain). The normalise
 the actuator span (empty: the plant's input range) and the transmitter span (the measured
 range, in the output's units); without the transmitter span gains stay in engineering units.
 The *objective* is the tuning table's first filter (O on the result screen cycles it).
+*Parameter uncertainty* puts ± 1σ beside each model parameter after a run: the method's own
+Jacobian errors where it has them (prediction-error and frequency fits), else a bootstrap that
+re-runs the method on records rebuilt from the model and the resampled residual (up to about
+a second, in the background).
 
 **Defaults of the experiment form**: step size and start, duration and sample period (empty:
 from the plant's time scale and its nominal period). The planner, when on, fills the form
@@ -203,7 +208,7 @@ no limit beyond the plant's own.
                 yield from self._choice(key)
             for key in ("input_span", "output_span"):
                 yield from self._number(key, _shown(getattr(settings, key)))
-            for key in ("objective", "tuning_metrics"):
+            for key in ("objective", "tuning_metrics", "parameter_uncertainty"):
                 yield from self._choice(key)
             yield Static("Experiment form defaults", classes="settings-section")
             yield from self._choice("planned_defaults")

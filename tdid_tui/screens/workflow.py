@@ -34,6 +34,7 @@ from sessions import ExperimentRecord, Session, SessionError
 
 if TYPE_CHECKING:
     from engine.identification.crossval import CrossValidation
+    from engine.identification.uncertainty import Uncertainty
     from engine.planning import ExperimentPlan, Observation, Prior
     from engine.tuning.evaluation import StepResponses
     from engine.tuning.iterative import IterationReport, IterationRound
@@ -148,6 +149,8 @@ class RunOutcome:
         data: the recorded data as the methods see them (None with fewer than 3 samples).
         compared: whether :attr:`comparisons` has been computed.
         evaluated: whether the suggestions carry their closed-loop metrics yet.
+        uncertainty: the model parameters' spread (bootstrap or Jacobian), once estimated by
+            :meth:`Workbench.estimate_uncertainty`.
     """
 
     plan: RunPlan
@@ -161,6 +164,7 @@ class RunOutcome:
     data: ExperimentData | None = None
     compared: bool = False
     evaluated: bool = False
+    uncertainty: Uncertainty | None = None
 
 
 def methods_for_kind(kind: str) -> list[MethodInfo]:
@@ -643,6 +647,38 @@ class Workbench:
         )
         outcome.compared = True
         return outcome.comparisons
+
+    def estimate_uncertainty(
+        self, outcome: RunOutcome, cancel: threading.Event | None = None
+    ) -> Uncertainty | None:
+        """The spread of the model's parameters (``engine.identification.uncertainty``: the
+        method's Jacobian errors where it has them, else a residual block bootstrap that re-runs
+        the method on resampled records), kept on the outcome and stored with the model.
+
+        Blocking (up to about a second): call it from a thread worker; ``cancel`` stops it
+        early. None when there is no model or the data cannot be resampled.
+        """
+        result = outcome.analysis.result
+        if outcome.uncertainty is not None or result is None or outcome.data is None:
+            return outcome.uncertainty
+        from engine.identification.uncertainty import method_uncertainty
+
+        try:
+            uncertainty = method_uncertainty(
+                outcome.analysis.method, outcome.data, result, cancel=cancel
+            )
+        except TdidValueError:
+            return None
+        if uncertainty.cancelled:
+            return None
+        outcome.uncertainty = uncertainty
+        model_id = outcome.analysis.model_id
+        if model_id is not None:
+            with self._io:
+                if not self._closed:
+                    with self.session_for(outcome.session_path) as session:
+                        session.add_uncertainty(model_id, uncertainty.as_dict())
+        return uncertainty
 
     def retune(self, outcome: RunOutcome) -> list[dict[str, Any]]:
         """The outcome's suggestions again, in the current controller structure, without

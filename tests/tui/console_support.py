@@ -76,12 +76,14 @@ def build_app(
     session_name: str = "session.tdid",
     tuning_metrics: bool = False,
     planned_defaults: bool = False,
+    parameter_uncertainty: bool = False,
 ) -> tuple[TdidApp, RecordingPlant]:
     """The console on a seeded simulated PT326 with a fast clock and a session in tmp_path.
 
-    The suggestions' closed-loop metrics (a second or two each time) are off unless a test is
-    about them; so are the planner's form defaults (they watch the plant at rest first, which
-    draws from the seeded noise), so that the other tests keep their fixed form values.
+    The suggestions' closed-loop metrics (a second or two each time) and the parameters'
+    bootstrap uncertainty are off unless a test is about them; so are the planner's form
+    defaults (they watch the plant at rest first, which draws from the seeded noise), so that
+    the other tests keep their fixed form values.
     """
     plant = RecordingPlant(plant_from_spec(plant_spec))
     app = make_app(
@@ -89,7 +91,11 @@ def build_app(
         session_path=tmp_path / session_name,
         clock=clock or SimulatedClock(),
         settings=settings
-        or ConsoleSettings(tuning_metrics=tuning_metrics, planned_defaults=planned_defaults),
+        or ConsoleSettings(
+            tuning_metrics=tuning_metrics,
+            planned_defaults=planned_defaults,
+            parameter_uncertainty=parameter_uncertainty,
+        ),
         settings_path=tmp_path / "config" / "console.json",
         session_label=session_name,
     )

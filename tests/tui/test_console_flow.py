@@ -514,7 +514,9 @@ async def test_device_failure_mid_run_is_shown_and_the_input_restored(tmp_path: 
         plant=plant,
         session_path=tmp_path / "session.tdid",
         clock=SimulatedClock(),
-        settings=ConsoleSettings(tuning_metrics=False, planned_defaults=False),
+        settings=ConsoleSettings(
+            tuning_metrics=False, planned_defaults=False, parameter_uncertainty=False
+        ),
         settings_path=tmp_path / "console.json",
     )
     async with app.run_test(size=SIZE) as pilot:

@@ -122,6 +122,7 @@ async def test_recorded_tuning_keeps_the_structure_and_the_written_form(tmp_path
     settings = ConsoleSettings(
         tuning_metrics=False,
         planned_defaults=False,
+        parameter_uncertainty=False,
         controller_structure="parallel",
         time_unit="min",
     )
