@@ -110,7 +110,8 @@ console saves its sessions). Type another folder or a file and press **Enter**.
             self._status(f"{len(self.files)} session file(s) in {directory}. Enter opens one.")
             table.focus()
         else:
-            self._status(f"No session files in {directory}. Type a folder or a file above.")
+            # A colon, not a full stop: the folder may be "." (the status said "in .. Type").
+            self._status(f"No session files in {directory}: type a folder or a file above.")
 
     def show_session(self, path: Path) -> None:
         """List the experiments of the session file ``path``."""

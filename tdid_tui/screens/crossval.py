@@ -89,9 +89,10 @@ that fits its own run well but another one badly is over-fitted or the plant is 
         analysis = self.outcome.analysis
         model = analysis.result.model.as_dict() if analysis.result is not None else {}
         structure = str(model.get("structure", "no model")).upper()
+        # The title is one line; what Enter does is on the line under the table (at 80
+        # columns "· Enter validates on the highlighted experiment" was cut off here).
         return (
-            f"[b]{structure}[/b] by {analysis.method} from experiment"
-            f" {self.outcome.experiment_id} · Enter validates on the highlighted experiment"
+            f"[b]{structure}[/b] by {analysis.method} from experiment {self.outcome.experiment_id}"
         )
 
     def on_mount(self) -> None:
@@ -116,7 +117,7 @@ that fits its own run well but another one badly is over-fitted or the plant is 
         if not self.records:
             fit.update("No other experiment in this session: run another test first.")
         else:
-            fit.update("Choose the experiment to validate the model on.")
+            fit.update("Enter validates the model on the highlighted experiment.")
         table.focus()
 
     def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
