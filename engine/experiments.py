@@ -244,6 +244,12 @@ class _ClosedLoopStep(Experiment):
             self.step_size = 1.0
         if self.start < 0.0:
             raise SpecError(f"{self.kind}: start= must be >= 0 s")
+        # Refused up front, as the open-loop step refuses amplitude=0: a test that cannot
+        # excite the loop would run to its end and only then have the method find no response.
+        if self.step_size == 0.0:
+            raise SpecError(f"{self.kind}: step= must be non-zero (a zero step excites nothing)")
+        if settings.Kc == 0.0:
+            raise SpecError(f"{self.kind}: Kc= must be non-zero (with Kc = 0 the loop is open)")
         self.controller: DiscretePID | None = None
 
     def final_setpoint(self) -> float:
@@ -415,6 +421,9 @@ class PrbsExperiment(Experiment):
             raise SpecError("prbs: start= must be >= 0 s")
         if not 3 <= self.bits <= 16:
             raise SpecError("prbs: bits= must be between 3 and 16")
+        if self.seed < 0:
+            # numpy's generator refuses a negative seed with a bare ValueError.
+            raise SpecError("prbs: seed= must be >= 0")
         rng = np.random.default_rng(self.seed)
         state = rng.integers(0, 2, self.bits)
         if not state.any():

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import threading
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
@@ -245,8 +246,19 @@ def experiment_duration(kind: str, values: Mapping[str, str]) -> float | None:
 
 
 def spec_text(kind: str, values: Mapping[str, str]) -> str:
-    """``kind:key=value,...`` from the non-empty form values, in the order given."""
-    items = [f"{key}={value.strip()}" for key, value in values.items() if value.strip()]
+    """``kind:key=value,...`` from the non-empty form values, in the order given.
+
+    A list field (a sweep's frequencies) may be typed with commas or spaces; in the spec its
+    items are separated by spaces, since commas separate the spec's parameters.
+    """
+    items = []
+    for key, value in values.items():
+        text = value.strip()
+        if not text:
+            continue
+        if key in LIST_PARAMETERS:
+            text = " ".join(text.replace(",", " ").split())
+        items.append(f"{key}={text}")
     return kind if not items else f"{kind}:{','.join(items)}"
 
 
@@ -1216,7 +1228,7 @@ def check_plan(
             experiment_from_spec(text)
         except TdidValueError as error:
             message = str(error)
-            field_key = next((key for key in values if f"{key}=" in message), "form")
+            field_key = error_field(message, values)
             errors[field_key] = message
     if errors or duration is None or period is None:
         return PlanCheck(plan=None, errors=errors)
@@ -1228,6 +1240,19 @@ def check_plan(
         safety=safety,
     )
     return PlanCheck(plan=plan, errors={})
+
+
+def error_field(message: str, keys: Iterable[str]) -> str:
+    """The form field an engine error is about: the one it names as ``key=`` (the engine's
+    convention), else as a whole word (``Ti must be > 0 s``); ``form`` when none."""
+    names = list(keys)
+    for key in names:
+        if f"{key}=" in message:
+            return key
+    for key in names:
+        if re.search(rf"(?<![\w-]){re.escape(key)}(?![\w=-])", message):
+            return key
+    return "form"
 
 
 def default_duration(start: float, sample_period: float) -> float:

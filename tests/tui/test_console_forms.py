@@ -5,9 +5,9 @@ safety rows, the plant step's forms (F4: PT326, every simulated model structure,
 the session browser's path and CSV import, and the cross-validation choice. The gain-schedule
 form's four fields are covered the same way in test_schedule_screen.py.
 
-Bugs found here in files other engineers own are tests marked ``xfail(strict=True)`` at the end,
-each with the file and line at fault; they turn into failures (XPASS) once fixed, so the marker
-is then removed.
+The tests at the end are bugs this audit found (a negative PRBS seed crashed the form, comma-
+separated sweep frequencies, an engine error not placed on its field, closed-loop tests that
+could not excite the loop); they were fixed in engine/experiments.py and screens/workflow.py.
 
 The expected messages are the engine's and the drivers' own (engine/experiments.py,
 drivers/simulated.py) or the forms' limits: the simulated PT326 takes 0–10 V at rest at 2.5 V.
@@ -327,21 +327,12 @@ async def test_bad_experiment_specs_in_the_import_dialog(
     assert not (tmp_path / "session.tdid").exists()
 
 
-# -- bugs found in files owned by others (strict xfail: an XPASS says the fix landed) --------------
+# -- bugs found by the audit, fixed in engine/experiments.py and screens/workflow.py -------------
 async def settings_form(pilot: Pilot[int], method: str) -> SetupScreen:
     await pilot.pause()
     return await set_method(pilot, method)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "engine/experiments.py PrbsExperiment.__init__ (line 407/418) passes a negative seed= to "
-        "numpy.random.default_rng, which raises a bare ValueError; tdid_tui/screens/workflow.py "
-        "check_plan (line 1104) catches only TdidValueError, so typing '-' into the PRBS seed "
-        "field crashes the console from the Input.Changed handler"
-    ),
-)
 async def test_a_negative_prbs_seed_is_shown_on_its_field(tmp_path: Path) -> None:
     app, _ = build_app(tmp_path)
     async with app.run_test(size=SIZE) as pilot:
@@ -352,15 +343,6 @@ async def test_a_negative_prbs_seed_is_shown_on_its_field(tmp_path: Path) -> Non
         assert isinstance(app.screen, SetupScreen)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "tdid_tui/screens/workflow.py check_plan (line ~1073) accepts commas between the "
-        "frequencies of a list field (text.replace(',', ' ')), but spec_text (line 243) puts the "
-        "raw text into the spec, so 'omegas=0.5,1,2' splits into bogus pairs and the form says "
-        "\"sweep: '1' is not key=value\" on the summary line, not on the field"
-    ),
-)
 async def test_sweep_frequencies_separated_by_commas_make_a_valid_plan(tmp_path: Path) -> None:
     app, _ = build_app(tmp_path)
     async with app.run_test(size=SIZE) as pilot:
@@ -371,15 +353,6 @@ async def test_sweep_frequencies_separated_by_commas_make_a_valid_plan(tmp_path:
         assert "omegas=0.5 1 2" in screen.plan.experiment_spec
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "tdid_tui/screens/workflow.py check_plan (line 1107) finds the field of an engine error "
-        "by 'key=' in the message, but the PI settings' error says 'pi-step: Ti must be > 0 s, "
-        "got 0.0' (no '='), so Ti = 0 is reported on the summary line and the Ti field is not "
-        "marked"
-    ),
-)
 async def test_a_zero_integral_time_is_shown_on_its_field(tmp_path: Path) -> None:
     app, _ = build_app(tmp_path)
     async with app.run_test(size=SIZE) as pilot:
@@ -390,15 +363,6 @@ async def test_a_zero_integral_time_is_shown_on_its_field(tmp_path: Path) -> Non
         assert "Ti must be > 0" in static_text(app, "#error-Ti")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "engine/experiments.py _ClosedLoopStep.__init__ (lines 235-246) and PStepExperiment "
-        "(line 284) accept step=0 and Kc=0: a closed-loop test that cannot excite the loop is "
-        "run to the end and only the method says afterwards that there was no response (the "
-        "open-loop step refuses amplitude=0 up front)"
-    ),
-)
 @pytest.mark.parametrize(("key", "text"), [("step", "0"), ("Kc", "0")])
 async def test_a_closed_loop_test_that_cannot_excite_the_loop_is_refused(
     tmp_path: Path, key: str, text: str
