@@ -94,11 +94,17 @@ Set the experiment the chosen method needs, then start it.
   test settings give the ~50 % overshoot the closed-loop methods need (a tuning rule on the
   prior model, Kealy 2003 §3.3.1.2), and the duration and sample period follow its time scale.
   **F5** puts the planned values back into every field.
-- Safety: the run is aborted (input back to its initial value) when the output crosses a trip;
+- Safety: the input limits (the controller's output limits) clip every input the test asks
+  for and must keep the input at rest inside them; the run is aborted (input back to its
+  initial value) when the output crosses a trip or rises faster than the rate-of-rise trip;
   the input rate limit slows every input change. Empty means no limit beyond the plant's own.
+  The limits a run started with are remembered for this plant (F7 edits them).
 - The run is recorded in the session file shown in the results, sample by sample.
 - **F2** chooses another identification method (the form follows its experiment).
 - **F3** opens a past session file: re-identify its data, compare, tune, export.
+- **F4** chooses the plant: the simulated PT326, a simulated model, the pH rig or a device.
+- **F6** identifies at several operating levels (the pH rig's gain schedule).
+- **F7** settings: your controller's structure and units, form defaults, safety limits.
 - **Esc** during the run aborts it and returns the plant input to its initial value.
 - **Ctrl+Q** quits from any screen, leaving the plant input at its initial value.
 - **Ctrl+T** switches between the dark and the light theme; with `NO_COLOR` set the console
