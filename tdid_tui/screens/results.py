@@ -425,6 +425,7 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
                 preview=preview,
                 model=None if result is None else result.model,
                 units=self.units,
+                objective=self.objective,
             ),
             recorded,
         )

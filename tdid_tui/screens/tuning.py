@@ -89,6 +89,32 @@ def suggestion_lines(
     return lines
 
 
+def choice_note(suggestion: Mapping[str, Any], objective: str | None = None) -> str:
+    """Why this tuning, for the session and its report: the objective the operator filtered
+    for, the rule's own design objective, its fit to d/τ and the figures it was judged by."""
+    parts = ["chosen in the console"]
+    if objective and objective != "any":
+        parts.append(f"for a {objective} objective")
+    parts.append(f"rule designed for {suggestion.get('objective', '?')}")
+    parts.append(
+        "d/τ inside its range" if suggestion.get("applicable") else "d/τ OUTSIDE its range"
+    )
+    metrics = suggestion.get("metrics") or {}
+    figures = [
+        f"{label} {format_number(metrics[key], 3)}"
+        for key, label in (
+            ("Ms", "Ms"),
+            ("PM_deg", "PM°"),
+            ("IAE_load_ratio_to_optimum", "load IAE ÷ best"),
+            ("overshoot_percent", "overshoot %"),
+        )
+        if metrics.get(key) is not None
+    ]
+    if figures:
+        parts.append(", ".join(figures))
+    return "; ".join(parts)
+
+
 class TuningScreen(ModalScreen[int | None]):
     """Details of one suggestion; R records it (returns the tuning id), Esc goes back."""
 
@@ -127,9 +153,12 @@ PI), a closed-loop test per round, until the model changes by less than 5 %.
         preview: StepResponses | None = None,
         model: Any = None,
         units: ControllerUnits | None = None,
+        objective: str | None = None,
     ) -> None:
         super().__init__()
         self.suggestion = suggestion
+        #: The objective filter the operator chose it under (for the note in the session).
+        self.objective = objective
         #: The operator's controller the settings are written for.
         self.units = ControllerUnits() if units is None else units
         self.model_id = model_id
@@ -173,7 +202,7 @@ PI), a closed-loop test per round, until the model changes by less than 5 %.
             tuning_id = tdid.workbench.record_tuning(
                 self.model_id,
                 self.suggestion,
-                note="chosen in the console",
+                note=choice_note(self.suggestion, self.objective),
                 session_path=self.session_path,
                 written=f"{self.suggestion.get('structure', '?')} form: "
                 + written_text(self.suggestion, self.units),

@@ -129,6 +129,7 @@ async def test_recorded_tuning_keeps_the_structure_and_the_written_form(tmp_path
     app, _ = build_app(tmp_path, settings=settings)
     async with app.run_test(size=SIZE) as pilot:
         screen = await run_to_results(pilot)
+        await pilot.press("o", "o")  # any -> setpoint -> load (ZN is a load-disturbance rule)
         table = screen.query_one(SuggestionTable)
         target = next(i for i, s in enumerate(table.suggestions) if s["id"] == "zn-rc-pi")
         table.move_cursor(row=target)
@@ -148,6 +149,10 @@ async def test_recorded_tuning_keeps_the_structure_and_the_written_form(tmp_path
     suggestion = table.suggestions[target]
     assert tuning.settings["Kp"] == suggestion["Kp"] and tuning.settings["Ki"] == suggestion["Ki"]
     assert str(tuning.settings["written"]).startswith("parallel form: Kp = ")
+    # Why it was chosen, for the report: the operator's objective and the rule's own.
+    assert tuning.note is not None
+    assert tuning.note.startswith("chosen in the console; for a load objective")
+    assert "rule designed for quarter-decay" in tuning.note and "inside its range" in tuning.note
 
 
 async def test_changing_the_structure_on_the_result_rewrites_the_table(tmp_path: Path) -> None:
