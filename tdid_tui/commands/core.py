@@ -97,6 +97,24 @@ def register(subparsers: Any) -> None:
     )
     ident.add_argument("--json", action="store_true", help="print one JSON object")
     ident.add_argument("--save", action="store_true", help="store the model in the session")
+    ident.add_argument(
+        "--uncertainty",
+        action="store_true",
+        help="also the parameters' spread: the method's Jacobian errors, else a bootstrap that"
+        " re-runs the method on resampled records (JSON key 'uncertainty')",
+    )
+    ident.add_argument(
+        "--replicates",
+        type=int,
+        default=None,
+        help="bootstrap replicates (default: the method family's, about 1 s of work)",
+    )
+    ident.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    ident.add_argument(
+        "--bootstrap",
+        action="store_true",
+        help="bootstrap even for methods with Jacobian errors (PEM, frequency fits)",
+    )
     ident.set_defaults(handler=identify_command)
 
     validate = subparsers.add_parser(
@@ -368,23 +386,41 @@ def identify_command(args: argparse.Namespace) -> int:
     """``tdid identify``: run one method on CSV or session data."""
     data, number = load_experiment_data(args)
     options = parse_options(args.option)
+    if args.save and args.session is None:
+        raise TdidValueError("--save needs --session (a CSV has nowhere to store the model)")
+    if args.replicates is not None and args.replicates < 2:
+        raise TdidValueError("--replicates must be at least 2")
     result = identify(args.method, data, options)
+    payload = result.as_dict()
+    spread: dict[str, Any] | None = None
+    if args.uncertainty:
+        from engine.identification.uncertainty import method_uncertainty
+
+        spread = method_uncertainty(
+            args.method,
+            data,
+            result,
+            options=options,
+            replicates=args.replicates,
+            seed=args.seed,
+            source="bootstrap" if args.bootstrap else "auto",
+        ).as_dict()
+        payload["uncertainty"] = spread
     if args.save:
-        if args.session is None:
-            raise TdidValueError("--save needs --session (a CSV has nowhere to store the model)")
         from sessions import Session
 
         with Session.open(Path(args.session)) as session:
-            session.save_model(number, args.method, result.as_dict())
+            session.save_model(number, args.method, payload)
     if args.json:
-        print(json.dumps(_json_safe(result.as_dict())))
+        print(json.dumps(_json_safe(payload)))
     else:
-        print(format_result(result))
+        print(format_result(result, spread))
     return EXIT_OK
 
 
-def format_result(result: IdentificationResult) -> str:
-    """Human-readable summary of an identification result."""
+def format_result(result: IdentificationResult, uncertainty: dict[str, Any] | None = None) -> str:
+    """Human-readable summary of an identification result, with each parameter's ± 1σ and
+    95 % interval when ``uncertainty`` (``Uncertainty.as_dict()``) is given."""
     model = result.model.as_dict()
     parameters = ", ".join(
         f"{key}={_format_value(value)}" for key, value in model.items() if key != "structure"
@@ -397,6 +433,18 @@ def format_result(result: IdentificationResult) -> str:
     if result.ultimate is not None:
         u = result.ultimate
         lines.append(f"ultimate: Ku={u.Ku:.4g}, Pu={u.Pu:.4g} s, wu={u.wu:.4g} rad/s")
+    if uncertainty is not None:
+        std, interval = uncertainty["std"], uncertainty["interval"]
+        cells = [
+            f"{key}±{std[key]:.2g} [{interval[key][0]:.4g}, {interval[key][1]:.4g}]" for key in std
+        ]
+        how = (
+            f"bootstrap, {uncertainty['replicates']} of {uncertainty['requested']} replicates"
+            if uncertainty["source"] == "bootstrap"
+            else "Jacobian"
+        )
+        lines.append(f"spread: {', '.join(cells)} (1σ, 95 % interval; {how})")
+        lines.extend(f"warning: {warning}" for warning in uncertainty["warnings"])
     lines.extend(f"warning: {warning}" for warning in result.warnings)
     return "\n".join(lines)
 
