@@ -13,6 +13,24 @@ from tdid_tui.app import TdidApp
 from tdid_tui.screens.methods import MethodScreen
 from tdid_tui.screens.setup import SetupScreen
 
+#: The simulated PT326's operating input, V: where every run must leave the plant.
+OPERATING_INPUT = 2.5
+#: The method that represents each experiment family in test_console_paths.py (the others are
+#: run in turn by test_console_screens.py).
+FAMILY_METHODS = (
+    "two-point",
+    "moments",
+    "freq-fopdt",
+    "pem-fopdt",
+    "yuwana-seborg",
+    "bogere-ozgen",
+    "mamat-fleming",
+    "suganda",
+    "relay-ultimate",
+    "relay-biased",
+    "relay-hysteresis",
+)
+
 
 async def settle(pilot: Pilot[int]) -> None:
     """Let every worker finish and every message it posted be handled (three rounds: a worker's

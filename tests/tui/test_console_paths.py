@@ -31,7 +31,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from console_support import GatedClock, build_app
-from paths_support import choose_method, set_method, settle, static_text
+from paths_support import (
+    FAMILY_METHODS,
+    OPERATING_INPUT,
+    choose_method,
+    set_method,
+    settle,
+    static_text,
+)
 
 from engine.identification import IdentificationResult, load_all
 from sessions import Session
@@ -45,8 +52,6 @@ NOISE_STD = 0.01002
 TRUE_DELAY = 0.26
 TRUE_PU = 0.904
 TRUE_KU = 3.90
-#: The preset's operating input, V: where every run must leave the plant.
-OPERATING_INPUT = 2.5
 
 
 # -- helpers ---------------------------------------------------------------------------------------
@@ -96,6 +101,11 @@ FAMILIES = [
     Family("relay-biased", "relay", 15.0, ultimate=True),
     Family("relay-hysteresis", "relay", 15.0, ultimate=True),
 ]
+
+
+def test_the_families_are_the_shared_list() -> None:
+    """test_console_screens.py runs the methods not listed here: the lists must agree."""
+    assert tuple(family.method for family in FAMILIES) == FAMILY_METHODS
 
 
 @pytest.mark.parametrize("family", FAMILIES, ids=[f.method for f in FAMILIES])
