@@ -48,7 +48,7 @@ from engine.planning.readiness import MIN_SAMPLES
 from engine.plant import Clock, MonotonicClock, Plant, PlantInfo
 from engine.runner import run_experiment
 from engine.specs import MODEL_KEYS, parse_spec
-from tdid_tui.screens.workflow import SampleBuffer
+from tdid_tui.screens.workflow import MAX_SAMPLES, SampleBuffer
 from tdid_tui.widgets.signal_plot import Series, SignalPlot
 
 #: Samples watched at rest: 200 gives the readiness check's drift line a standard deviation of
@@ -297,7 +297,35 @@ def check_plant_spec(
             # Say it of the field the value was typed in (see _field_of_value).
             message = field + message[named.end() :]
         return SpecCheck(spec=None, errors={field or "form": message})
+    problem = _delay_problem(plant)
+    if problem is not None:
+        # On the dead-time field, or on the free keys when d was given there (pt326:d=…).
+        field = "d" if "d" in values else "more" if any(k == "d" for k, _ in pairs) else "form"
+        return SpecCheck(spec=None, errors={field: problem})
     return SpecCheck(spec=parse_spec(spec).text, errors={}, info=plant.info)
+
+
+def _delay_problem(plant: Plant) -> str | None:
+    """Why a simulated plant's dead time cannot be simulated, or None.
+
+    The simulation keeps the input of the last d/h samples (engine.simulation.SampledPlantModel,
+    h the plant's nominal period: a twentieth of its fastest time scale). A dead time of more
+    than MAX_SAMPLES periods, the longest record the console takes, can never show its response
+    in a run, and its delay line would not fit in memory (d = 1e9 s asked numpy for 149 GiB when
+    the plant was watched).
+    """
+    model = getattr(plant, "model", None)
+    delay = getattr(model, "dead_time", None)
+    period = plant.info.nominal_sample_period
+    if not isinstance(delay, float | int) or not period > 0.0:
+        return None
+    samples = float(delay) / period
+    if samples <= MAX_SAMPLES:
+        return None
+    return (
+        f"d = {float(delay):g} s is {samples:.3g} samples at the plant's period {period:g} s;"
+        f" at most {MAX_SAMPLES} (the longest run)"
+    )
 
 
 def form_of_spec(spec: str) -> tuple[str, str, dict[str, str], str]:

@@ -23,6 +23,7 @@ from paths_support import on_top, set_method, settle, static_text
 from textual.pilot import Pilot
 from textual.widgets import Input, RadioButton, Select, Static
 
+from engine.identification import load_all
 from tdid_tui.app import TdidApp
 from tdid_tui.screens.browser import BrowserScreen, ImportScreen
 from tdid_tui.screens.plant import PlantScreen
@@ -128,7 +129,11 @@ async def test_bad_values_in_every_field_of_every_settings_form(tmp_path: Path, 
         keys = [(widget.id or "").removeprefix("field-") for widget in screen.query(".setup-input")]
         own = list(experiment_parameters(kind))
         assert keys[: len(own)] == own
-        assert {"duration", "sample_period", *SAFETY_FIELDS} == set(keys[len(own) :])
+        # The method's options take any single value the method accepts; it says after the run
+        # what it refused (test_console_method_options.py), so they are not number fields.
+        options = {f"option-{key}" for key in load_all()[FORM_METHODS[kind]].options}
+        assert {"duration", "sample_period", *SAFETY_FIELDS, *options} == set(keys[len(own) :])
+        keys = [key for key in keys if key not in options]
         good = {key: screen.query_one(f"#field-{key}", Input).value for key in keys}
         # The safety trip that WRONG_COMMON's low trip is checked against.
         good["output_high"] = "5"
@@ -161,9 +166,12 @@ PLANT_BAD: list[tuple[str, str | None, str, str, str]] = [
     ("pt326", None, "pt326-seed", "x", "'x' is not a number"),
     ("pt326", None, "pt326-more", "tau=abc", "tau='abc' is not a number"),
     ("pt326", None, "pt326-more", "u0=20", "outside the input limits"),
+    ("pt326", None, "pt326-more", "d=1e9", "at most 2000000"),
     ("model", "fopdt", "model-fopdt-K", "abc", "'abc' is not a number"),
     ("model", "fopdt", "model-fopdt-tau", "0", "tau must be > 0 s"),
     ("model", "fopdt", "model-fopdt-d", "-1", "d must be >= 0 s"),
+    # 2e10 samples at the model's 0.05 s period: once accepted, the watch asked for 149 GiB.
+    ("model", "fopdt", "model-fopdt-d", "1e9", "at most 2000000"),
     ("model", "sopdt-zeta", "model-sopdt-zeta-K", "1,5", "must not contain ','"),
     ("model", "sopdt-zeta", "model-sopdt-zeta-tau", "x", "'x' is not a number"),
     ("model", "sopdt-zeta", "model-sopdt-zeta-zeta", "-1", "zeta must be > 0"),
@@ -229,6 +237,21 @@ async def test_bad_values_in_every_field_of_the_plant_forms(tmp_path: Path) -> N
         await pilot.pause()
         assert isinstance(app.screen, SetupScreen)
     assert app.workbench.plant.info.spec == "pt326:seed=1"
+
+
+def test_a_dead_time_longer_than_any_run_is_refused() -> None:
+    """d/h above the console's longest record (2 000 000 samples) is refused on the d field, a
+    time constant so short that the period makes d that long as well; a long but possible delay
+    passes. The period is the driver's: a twentieth of the fastest time scale, on a 1-2-5 step
+    (drivers/simulated.py), 0.05 s for τ = 1 s."""
+    from tdid_tui.screens.plant import check_plant_spec
+
+    assert (
+        "2e+10 samples" in check_plant_spec("fopdt", {"K": "1", "tau": "1", "d": "1e9"}).errors["d"]
+    )
+    assert "d" in check_plant_spec("fopdt", {"K": "1", "tau": "1e-300", "d": "1"}).errors
+    # 1e4 s is 2e5 samples at 0.05 s: long, but a run can hold it.
+    assert check_plant_spec("fopdt", {"K": "1", "tau": "1", "d": "1e4"}).errors == {}
 
 
 # -- the session browser's path and the CSV import -------------------------------------------------
