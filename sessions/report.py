@@ -160,6 +160,9 @@ def _model_line(result: dict[str, Any]) -> str:
         source = uncertainty.get("source", "method")
         count = uncertainty.get("replicates")
         line += f" (± 1σ, {source}" + (f", {count} replicates)" if count else ")")
+    options = result.get("options") or {}
+    if options:
+        line += "; options " + ", ".join(f"{key}={value}" for key, value in options.items())
     return line
 
 

@@ -211,6 +211,14 @@ Set the experiment the chosen method needs, then start it.
                 )
             yield from self._row(DURATION, "Duration [s]", f"{duration:g}")
             yield from self._row(SAMPLE_PERIOD, "Sample period [s]", f"{period:g}")
+            options = load_all()[self.method].options
+            if options:
+                yield Static(
+                    "Method options (empty: the method's default)", classes="setup-section"
+                )
+                for key, description in options.items():
+                    yield from self._row(f"option-{key}", key, "", classes="-with-note")
+                    yield Static(description, classes="setup-note", markup=False)
             yield Static("Safety (empty: no limit)", classes="setup-section")
             remembered = self.tdid.settings.safety_limits.get(info.spec, {})
             for key in SAFETY_FIELDS:
@@ -221,9 +229,9 @@ Set the experiment the chosen method needs, then start it.
                     "" if value is None else f"{value:g}",
                 )
 
-    def _row(self, key: str, label: str, value: str) -> ComposeResult:
+    def _row(self, key: str, label: str, value: str, classes: str = "") -> ComposeResult:
         self._composed[key] = value
-        with Horizontal(classes="setup-row"):
+        with Horizontal(classes=f"setup-row {classes}".strip()):
             yield Label(label, classes="setup-label", markup=False)
             yield Input(value=value, id=f"field-{key}", classes="setup-input")
             yield Static("", id=f"error-{key}", classes="setup-error")
@@ -311,6 +319,12 @@ Set the experiment the chosen method needs, then start it.
             for key in experiment_parameters(self.kind)
         }
 
+    def _option_values(self) -> dict[str, str]:
+        return {
+            key: self.query_one(f"#field-option-{key}", Input).value
+            for key in load_all()[self.method].options
+        }
+
     def _safety_values(self) -> dict[str, str]:
         return {key: self.query_one(f"#field-{key}", Input).value for key in SAFETY_FIELDS}
 
@@ -323,6 +337,7 @@ Set the experiment the chosen method needs, then start it.
             self.query_one(f"#field-{SAMPLE_PERIOD}", Input).value,
             self.tdid.workbench.plant.info,
             self._safety_values(),
+            self._option_values(),
         )
         self.errors = check.errors
         for widget in self.query(".setup-error").results(Static):
@@ -348,13 +363,23 @@ Set the experiment the chosen method needs, then start it.
         summary.set_class(False, "-invalid")
         safety = plan.safety
         limits = []
+        if safety.input_min is not None or safety.input_max is not None:
+            info = self.tdid.workbench.plant.info
+            low = info.input_min if safety.input_min is None else safety.input_min
+            high = info.input_max if safety.input_max is None else safety.input_max
+            limits.append(f"u in {low:g}–{high:g}")
         if safety.output_high is not None:
             limits.append(f"trip y > {safety.output_high:g}")
         if safety.output_low is not None:
             limits.append(f"trip y < {safety.output_low:g}")
+        if safety.max_output_rate is not None:
+            limits.append(f"trip dy/dt > {safety.max_output_rate:g}/s")
         if safety.max_input_rate is not None:
             limits.append(f"input rate ≤ {safety.max_input_rate:g}/s")
         guard = f" Safety: {', '.join(limits)}." if limits else ""
+        if plan.options:
+            options = ", ".join(f"{key}={value}" for key, value in plan.options.items())
+            guard = f" Options: {options}.{guard}"
         summary.update(
             f"Ready: [b]{plan.experiment_spec}[/b] for {plan.duration:g} s every"
             f" {plan.sample_period:g} s ({plan.sample_count} samples).{guard}"

@@ -102,6 +102,7 @@ class RunPlan:
         duration: seconds.
         sample_period: seconds.
         safety: limits on top of the plant's own.
+        options: the method's options (``MethodInfo.options``), as typed; empty: defaults.
     """
 
     method: str
@@ -109,6 +110,7 @@ class RunPlan:
     duration: float
     sample_period: float
     safety: SafetyLimits = field(default_factory=SafetyLimits)
+    options: dict[str, str] = field(default_factory=dict)
 
     @property
     def sample_count(self) -> int:
@@ -267,16 +269,27 @@ def spec_text(kind: str, values: Mapping[str, str]) -> str:
 ModelSaver = Callable[[str, dict[str, Any]], int | None]
 
 
-def analyse(data: ExperimentData, method: str, *, save: ModelSaver | None = None) -> Analysis:
-    """Apply one method; a method that cannot use the data gives an :class:`Analysis` error.
+def analyse(
+    data: ExperimentData,
+    method: str,
+    *,
+    options: Mapping[str, str] | None = None,
+    save: ModelSaver | None = None,
+) -> Analysis:
+    """Apply one method (with its ``options``); a method that cannot use the data, or an
+    option value it refuses, gives an :class:`Analysis` error.
 
     The model is stored with ``save`` when given (the console records as it goes).
     """
     try:
-        result = identify(method, data)
+        result = identify(method, data, options)
     except TdidValueError as error:
         return Analysis(method=method, result=None, error=str(error))
-    model_id = None if save is None else save(method, result.as_dict())
+    stored = result.as_dict()
+    if options:
+        # The options are part of how the model was made: the session keeps them with it.
+        stored["options"] = dict(options)
+    model_id = None if save is None else save(method, stored)
     return Analysis(method=method, result=result, error=None, model_id=model_id)
 
 
@@ -620,7 +633,10 @@ class Workbench:
             outcome.analysis = Analysis(method=plan.method, result=None, error=str(error))
             return outcome
         outcome.analysis = analyse(
-            outcome.data, plan.method, save=self._model_saver(session.path, experiment_id)
+            outcome.data,
+            plan.method,
+            options=plan.options,
+            save=self._model_saver(session.path, experiment_id),
         )
         if outcome.analysis.result is not None:
             self.last_model = (outcome.analysis.result.model, experiment_id)
@@ -677,7 +693,11 @@ class Workbench:
 
         try:
             uncertainty = method_uncertainty(
-                outcome.analysis.method, outcome.data, result, cancel=cancel
+                outcome.analysis.method,
+                outcome.data,
+                result,
+                options=outcome.plan.options if outcome.plan.method == result.method else None,
+                cancel=cancel,
             )
         except TdidValueError:
             return None
@@ -1158,6 +1178,7 @@ def check_plan(
     period_text: str,
     info: Any,
     safety_values: Mapping[str, str] | None = None,
+    option_values: Mapping[str, str] | None = None,
 ) -> PlanCheck:
     """Validate the setup form and build the plan; never raises for bad text.
 
@@ -1169,8 +1190,23 @@ def check_plan(
         period_text: sample period typed, seconds.
         info: the plant's :class:`~engine.plant.PlantInfo` (limits and operating point).
         safety_values: the optional safety fields (:data:`SAFETY_FIELDS`).
+        option_values: the method's options typed (key -> text; empty: the default). Their
+            keys are checked here; their values by the method, which says in its result what
+            it refused (the run's data are kept and can be identified again).
     """
     safety, errors = check_safety(safety_values or {}, info)
+    known = load_all()[method].options if method in load_all() else {}
+    options: dict[str, str] = {}
+    for key, text in (option_values or {}).items():
+        value = text.strip()
+        if not value:
+            continue
+        if key not in known:
+            errors[f"option-{key}"] = f"{method} has no option {key!r}"
+        elif "," in value or "=" in value:
+            errors[f"option-{key}"] = "one value, without ',' or '='"
+        else:
+            options[key] = value
     numbers: dict[str, float] = {}
     for key, text in values.items():
         text = text.strip()
@@ -1238,6 +1274,7 @@ def check_plan(
         duration=duration,
         sample_period=period,
         safety=safety,
+        options=options,
     )
     return PlanCheck(plan=plan, errors={})
 
