@@ -136,7 +136,11 @@ class ResultsScreen(Screen[None]):
 # Result
 
 The model the method identified from the run, drawn over the measured output (upper right), with
-its fit (NRMSE: 100 % is a perfect fit) and any warnings about the data.
+its fit (NRMSE: 100 % is a perfect fit) and any warnings about the data. Each parameter carries
+its ± 1σ: the method's own Jacobian errors (prediction-error and frequency fits), else a
+bootstrap that re-runs the same method on records rebuilt from the model and the run's
+resampled residual (computed in the background; a warning says when the residual looks like
+model bias rather than noise, since the spread then covers the noise only).
 
 Below: the tuning suggestions for the model's d/τ, written for the operator's controller: its
 structure (ideal, series or parallel), the time unit of Ti and Td (s or min) and the gain as
