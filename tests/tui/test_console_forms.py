@@ -152,6 +152,11 @@ async def test_bad_values_in_every_field_of_every_settings_form(tmp_path: Path, 
             await refused(pilot, key, text, fragment)
             screen.query_one(f"#field-{key}", Input).value = good[key]
             await pilot.pause()
+        for key in sorted(options):
+            # An option is one word or number: a list or a key=value would break the spec.
+            await refused(pilot, key, "a,b", "one value, without ','")
+            screen.query_one(f"#field-{key}", Input).value = ""
+            await pilot.pause()
         assert "Ready" in static_text(app, "#setup-summary"), screen.errors
     assert plant.writes == []
     assert not (tmp_path / "session.tdid").exists()
