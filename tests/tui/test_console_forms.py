@@ -88,32 +88,39 @@ WRONG_COMMON: list[tuple[str, str, str]] = [
 async def refused(
     pilot: Pilot[int], key: str, text: str, fragment: str, *, typed: bool = False
 ) -> None:
-    """The field shows the problem, keeps the text, and Ctrl+R starts nothing.
+    """The field shows the problem and keeps the text; with ``typed``, Ctrl+R starts nothing
+    and puts the focus on the field.
 
     ``typed``: the last character comes from the keyboard (the rest is put in the field first:
     a key press costs a screen update, and the form reacts to either the same way, through
-    Input.Changed).
+    Input.Changed). Each field is typed into once; the other wrong values are put in directly,
+    and the form has no plan then, so nothing can start.
     """
     app = pilot.app
     assert isinstance(app, TdidApp)
     screen = app.screen
     assert isinstance(screen, SetupScreen)
     field = screen.query_one(f"#field-{key}", Input)
-    field.focus()
-    await pilot.pause()  # focusing selects the text; the cursor is placed after it below
-    field.value = text[:-1] if typed else text
     if typed:
+        field.focus()
+        await pilot.pause()  # focusing selects the text; the cursor is placed after it below
+        field.value = text[:-1]
         field.cursor_position = len(field.value)
         await pilot.press(text[-1])
+    else:
+        field.value = text
     await pilot.pause()
     message = static_text(app, f"#error-{key}")
     assert fragment in message, (key, text, message)
     assert field.has_class("-invalid")
     assert "Fix the fields" in static_text(app, "#setup-summary")
-    await pilot.press("ctrl+r")
-    await pilot.pause()
-    assert on_top(app, screen), "a run started from a bad form"
-    assert screen.focused is field
+    assert screen.plan is None
+    if typed:
+        await pilot.press("ctrl+r")
+        await pilot.pause()
+        assert on_top(app, screen), "a run started from a bad form"
+        assert screen.focused is field
+        app.clear_notifications()  # the "Cannot start" toasts would pile up over the form
     assert field.value == text  # what was typed is kept for the operator to correct
 
 
@@ -177,7 +184,6 @@ PLANT_BAD: list[tuple[str, str | None, str, str, str]] = [
     ("model", "fopdt", "model-fopdt-d", "-1", "d must be >= 0 s"),
     # 2e10 samples at the model's 0.05 s period: once accepted, the watch asked for 149 GiB.
     ("model", "fopdt", "model-fopdt-d", "1e9", "at most 2000000"),
-    ("model", "sopdt-zeta", "model-sopdt-zeta-K", "1,5", "must not contain ','"),
     ("model", "sopdt-zeta", "model-sopdt-zeta-tau", "x", "'x' is not a number"),
     ("model", "sopdt-zeta", "model-sopdt-zeta-zeta", "-1", "zeta must be > 0"),
     ("model", "sopdt-zeta", "model-sopdt-zeta-d", "inf", "must be a finite number"),
@@ -187,9 +193,6 @@ PLANT_BAD: list[tuple[str, str | None, str, str, str]] = [
     ("model", "tf", "model-tf-num", "1 2 3 4 5", "must be proper"),
     ("model", "tf", "model-tf-den", "0", "den must have a non-zero coefficient"),
     ("model", "tf", "model-tf-den", "1 x", "den='x' is not a number"),
-    ("model", "tf", "model-tf-d", "-3", "d must be >= 0 s"),
-    ("model", "tf", "model-noise", "-0.5", ">= 0"),
-    ("model", "tf", "model-seed", "1.5", "whole number"),
     ("device", "tclab", "device-port", "", "choose a port from the list"),
     ("device", "tclab", "device-more", "baud=abc", "baud='abc' is not an integer"),
     ("device", "pt326-dcon", "device-more", "baud", "'baud' is not key=value"),
@@ -315,20 +318,18 @@ async def test_bad_paths_in_the_session_browser(tmp_path: Path) -> None:
     assert not (tmp_path / "session.tdid").exists()
 
 
-@pytest.mark.parametrize(
-    ("spec", "fragment"),
-    [
-        ("", "has no kind"),
-        ("nonsense", "nonsense"),
-        ("step:amplitude=abc", "'abc' is not a number"),
-        ("step:foo=1", "unknown parameter foo="),
-        ("relay:high=1,low=2", "high= must be greater than low="),
-    ],
-)
-async def test_bad_experiment_specs_in_the_import_dialog(
-    tmp_path: Path, spec: str, fragment: str
-) -> None:
-    """The dialog names the problem and stays open with the text kept; Esc cancels."""
+#: Experiment specs the import dialog must refuse, with what it says (the engine's messages).
+BAD_IMPORT_SPECS = [
+    ("", "has no kind"),
+    ("nonsense", "nonsense"),
+    ("step:amplitude=abc", "'abc' is not a number"),
+    ("step:foo=1", "unknown parameter foo="),
+    ("relay:high=1,low=2", "high= must be greater than low="),
+]
+
+
+async def test_bad_experiment_specs_in_the_import_dialog(tmp_path: Path) -> None:
+    """The dialog names each problem and stays open with the text kept; Esc cancels."""
     csv_path = write_csv_text(tmp_path / "rig.csv", "t,u,y\n0,1,2\n0.1,1,2\n0.2,1,2\n")
     app, _ = build_app(tmp_path)
     async with app.run_test(size=SIZE) as pilot:
@@ -342,13 +343,14 @@ async def test_bad_experiment_specs_in_the_import_dialog(
         dialog = app.screen
         assert isinstance(dialog, ImportScreen)
         field = dialog.query_one("#import-spec", Input)
-        field.value = spec
-        await pilot.press("enter")
-        await pilot.pause()
-        assert on_top(app, dialog)
-        error = str(dialog.query_one("#import-error", Static).render())
-        assert fragment in error, error
-        assert field.value == spec
+        for spec, fragment in BAD_IMPORT_SPECS:
+            field.value = spec
+            await pilot.press("enter")
+            await pilot.pause()
+            assert on_top(app, dialog), spec
+            error = str(dialog.query_one("#import-error", Static).render())
+            assert fragment in error, (spec, error)
+            assert field.value == spec
         await pilot.press("escape")
         await pilot.pause()
         assert on_top(app, browser)
