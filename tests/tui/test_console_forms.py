@@ -1,9 +1,11 @@
 """Pilot tests of the console's wizard paths (issue 5, "Tests"), part 2: bad values typed into
 every field of every form. Each must be shown next to its field (or on the dialog), kept as typed,
 start nothing and crash nothing: the settings form of every experiment kind with its run and
-safety rows, the plant step's forms (F4: PT326, every simulated model structure, the device),
-the session browser's path and CSV import, and the cross-validation choice. The gain-schedule
-form's four fields are covered the same way in test_schedule_screen.py.
+safety rows and the method's options, the plant step's forms (F4: PT326, every simulated model
+structure, the device), the session browser's path and its CSV import dialog. The gain-schedule
+form's four fields are covered the same way in test_schedule_screen.py, the cross-validation
+choice (no other experiment, an unusable record) in test_console_validation.py, and option
+values a method refuses after the run in test_console_method_options.py.
 
 The tests at the end are bugs this audit found (a negative PRBS seed crashed the form, comma-
 separated sweep frequencies, an engine error not placed on its field, closed-loop tests that
