@@ -1,6 +1,7 @@
 """Pilot tests of the console's wizard paths (issue 5, "Tests"), part 1: each method family end
 to end from the settings screen, and Esc mid-run in every family. Bad values in every form are in
-test_console_forms.py, the session browser and the report in test_console_browser_paths.py.
+test_console_forms.py, the session browser and the report in test_console_browser_paths.py, the
+other registered methods and the help of every screen in test_console_screens.py.
 
 Every run is on the seeded simulated PT326 (``pt326:seed=1``) with a simulated clock, so a run
 takes no real time. The families are run with the planner's form defaults on (the console's
