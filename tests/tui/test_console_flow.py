@@ -343,7 +343,8 @@ async def test_method_chooser_lists_the_registry_and_rebuilds_the_form(tmp_path:
         assert kind is not None
         fields = [w.id for w in app.screen.query(".setup-input")]
         parameters = EXPERIMENT_KINDS[kind].parameters  # type: ignore[attr-defined]
-        keys = (*parameters, "duration", "sample_period", *SAFETY_FIELDS)
+        options = [f"option-{key}" for key in other.options]
+        keys = (*parameters, "duration", "sample_period", *options, *SAFETY_FIELDS)
         assert fields == [f"field-{k}" for k in keys]
 
 
