@@ -6,7 +6,7 @@ by the workbench; this screen tabulates the models and their fit and overlays th
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from textual import work
 from textual.app import ComposeResult
@@ -50,6 +50,8 @@ class CompareScreen(Screen[None]):
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("escape", "back", "Back"),
+        Binding("u", "adopt", "Use as result"),
+        Binding("o", "options", "Options"),
         Binding("f1", "app.help", "Help"),
     ]
 
@@ -60,13 +62,18 @@ Every registered method that can use this experiment, applied to the same record
 fit column is the NRMSE in percent (100 % is perfect); the plot overlays each model's response on
 the measured output. A method that cannot use the data says why.
 
-- **↑/↓** select a row; **Esc** goes back to the result.
+- **↑/↓** select a row; **Enter** or **U** makes that method's model the run's result (its
+  tuning, Bode plot, validation, export follow it); **O** identifies the run again with the
+  highlighted method and options you type (a published variant, another point pair, a relay's
+  known gain): no new test is needed, the model is stored in the session beside the others.
+- **Esc** goes back to the result.
 """
 
     def __init__(self, outcome: RunOutcome) -> None:
         super().__init__()
         self.outcome = outcome
         self._worker: Worker[list[Analysis]] | None = None
+        self._reanalysis: Worker[RunOutcome] | None = None
 
     @property
     def tdid(self) -> TdidApp:
@@ -108,6 +115,14 @@ the measured output. A method that cannot use the data says why.
         return self.tdid.workbench.compare(self.outcome)
 
     def on_worker_state_changed(self, event: Worker.StateChanged) -> None:
+        if event.worker is self._reanalysis:
+            if event.state == WorkerState.SUCCESS:
+                outcome = event.worker.result
+                assert isinstance(outcome, RunOutcome)
+                self._show_result(outcome)
+            elif event.state == WorkerState.ERROR:
+                self.notify(str(event.worker.error), title="Not identified", severity="error")
+            return
         if event.worker is not self._worker:
             return
         if event.state == WorkerState.SUCCESS:
@@ -130,6 +145,71 @@ the measured output. A method that cannot use the data says why.
             if analysis.result is not None:
                 series.append(Series(analysis.method, analysis.result.t, analysis.result.y_model))
         self.query_one("#compare-plot", SignalPlot).show(series)
+
+    def analyses(self) -> list[Analysis]:
+        """The rows of the table: the run's own result first, then the other methods."""
+        return [self.outcome.analysis, *self.outcome.comparisons]
+
+    def _highlighted(self) -> Analysis | None:
+        table = self.query_one("#compare-table", DataTable)
+        rows = self.analyses()
+        if not rows or not 0 <= table.cursor_row < len(rows):
+            return None
+        return rows[table.cursor_row]
+
+    def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
+        event.stop()
+        self.action_adopt()
+
+    def action_adopt(self) -> None:
+        """Enter: the highlighted method's model becomes the run's result."""
+        analysis = self._highlighted()
+        if analysis is None:
+            return
+        if analysis is self.outcome.analysis:
+            self.app.pop_screen()
+            return
+        if analysis.result is None:
+            self.notify(
+                f"{analysis.method} gave no model: {analysis.error}. O tries it with options.",
+                severity="warning",
+            )
+            return
+        self._show_result(self.tdid.workbench.adopt(self.outcome, analysis))
+
+    def action_options(self) -> None:
+        """O: identify the run again with the highlighted method and typed options."""
+        from tdid_tui.screens.options import OptionsScreen
+
+        analysis = self._highlighted()
+        if analysis is None or self.outcome.data is None:
+            return
+        method = analysis.method
+        current = self.outcome.plan.options if method == self.outcome.plan.method else {}
+
+        def typed(options: dict[str, str] | None) -> None:
+            if options is None:
+                return
+            self.notify(f"Identifying with {method}…", timeout=2)
+            self._reanalysis = self.reanalyse(method, options)
+
+        self.app.push_screen(OptionsScreen(method, current), typed)
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="reanalyse")
+    def reanalyse(self, method: str, options: dict[str, str]) -> RunOutcome:
+        return self.tdid.workbench.reanalyse(self.outcome, method, options)
+
+    def _show_result(self, outcome: RunOutcome) -> None:
+        """Leave the comparison and put the new result in place of the old one."""
+        from tdid_tui.screens.results import ResultsScreen
+
+        self.app.pop_screen()
+        below: Any = self.app.screen
+        label = below.session_label if isinstance(below, ResultsScreen) else None
+        if isinstance(below, ResultsScreen):
+            self.app.switch_screen(ResultsScreen(outcome, session_label=label))
+        else:
+            self.app.push_screen(ResultsScreen(outcome, session_label=label))
 
     def action_back(self) -> None:
         self.app.pop_screen()

@@ -70,7 +70,14 @@ def model_lines(
     name = info.name if info is not None else analysis.method
     result = analysis.result
     if result is None:
-        return [f"[b]{name}[/b]", "", f"[b]No model[/b]: {analysis.error}"]
+        return [
+            f"[b]{name}[/b]",
+            "",
+            f"[b]No model[/b]: {analysis.error}",
+            "",
+            "The data are kept: C compares the other methods on them, and O there identifies"
+            " again with other options.",
+        ]
     from engine.tuning import dead_time_ratio
 
     gain_unit = f"{output_unit}/{input_unit}"
@@ -80,9 +87,7 @@ def model_lines(
         if key == "structure" or not isinstance(value, int | float):
             continue
         unit = PARAMETER_UNITS.get(key, "").format(gain=gain_unit)
-        std = (
-            uncertainty.std.get(key) if uncertainty is not None else result.parameter_std.get(key)
-        )
+        std = uncertainty.std.get(key) if uncertainty is not None else result.parameter_std.get(key)
         spread = f" ± {format_number(std, 2)}" if std is not None and math.isfinite(std) else ""
         label = PARAMETER_NAMES.get(key, key)
         lines.append(f"  {label:<3} = {format_number(value)}{spread} {unit}".rstrip())

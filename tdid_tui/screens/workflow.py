@@ -15,7 +15,7 @@ import re
 import threading
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -676,6 +676,51 @@ class Workbench:
         outcome.compared = True
         return outcome.comparisons
 
+    def reanalyse(
+        self, outcome: RunOutcome, method: str, options: Mapping[str, str] | None = None
+    ) -> RunOutcome:
+        """The same run identified again with ``method`` and ``options`` (the operator picked
+        another method on the comparison, or mended an option the method refused): a new
+        outcome on the same data, its model stored in the run's session file.
+
+        Blocking (the prediction-error methods optimise): call it from a thread worker.
+
+        Raises:
+            TdidValueError: the run has too few samples to identify.
+        """
+        if outcome.data is None:
+            raise TdidValueError("the run has too few samples to identify")
+        options = dict(options or {})
+        plan = replace(outcome.plan, method=method, options=options)
+        analysis = analyse(
+            outcome.data,
+            method,
+            options=options,
+            save=self._model_saver(outcome.session_path, outcome.experiment_id),
+        )
+        return self.adopt(outcome, analysis, plan)
+
+    def adopt(
+        self, outcome: RunOutcome, analysis: Analysis, plan: RunPlan | None = None
+    ) -> RunOutcome:
+        """A new outcome of the same run with ``analysis`` as its result (already stored),
+        with its tuning suggestions in the operator's structure."""
+        new = RunOutcome(
+            plan=plan or replace(outcome.plan, method=analysis.method, options={}),
+            run=outcome.run,
+            experiment_id=outcome.experiment_id,
+            analysis=analysis,
+            suggestions=[],
+            ratio=None,
+            comparisons=[],
+            session_path=outcome.session_path,
+            data=outcome.data,
+        )
+        new.suggestions, new.ratio = tuning_for(analysis, self.controller_structure)
+        if analysis.result is not None and outcome.session_path == self.store.path:
+            self.last_model = (analysis.result.model, outcome.experiment_id)
+        return new
+
     def estimate_uncertainty(
         self, outcome: RunOutcome, cancel: threading.Event | None = None
     ) -> Uncertainty | None:
@@ -1195,18 +1240,8 @@ def check_plan(
             it refused (the run's data are kept and can be identified again).
     """
     safety, errors = check_safety(safety_values or {}, info)
-    known = load_all()[method].options if method in load_all() else {}
-    options: dict[str, str] = {}
-    for key, text in (option_values or {}).items():
-        value = text.strip()
-        if not value:
-            continue
-        if key not in known:
-            errors[f"option-{key}"] = f"{method} has no option {key!r}"
-        elif "," in value or "=" in value:
-            errors[f"option-{key}"] = "one value, without ',' or '='"
-        else:
-            options[key] = value
+    options, option_errors = check_method_options(method, option_values or {})
+    errors.update(option_errors)
     numbers: dict[str, float] = {}
     for key, text in values.items():
         text = text.strip()
@@ -1277,6 +1312,27 @@ def check_plan(
         options=options,
     )
     return PlanCheck(plan=plan, errors={})
+
+
+def check_method_options(
+    method: str, values: Mapping[str, str]
+) -> tuple[dict[str, str], dict[str, str]]:
+    """The options typed for ``method`` (key -> text; empty: the default) and the field
+    errors, keyed ``option-<key>``. Keys are checked here; values by the method itself."""
+    known = load_all()[method].options if method in load_all() else {}
+    options: dict[str, str] = {}
+    errors: dict[str, str] = {}
+    for key, text in values.items():
+        value = text.strip()
+        if not value:
+            continue
+        if key not in known:
+            errors[f"option-{key}"] = f"{method} has no option {key!r}"
+        elif "," in value or "=" in value:
+            errors[f"option-{key}"] = "one value, without ',' or '='"
+        else:
+            options[key] = value
+    return options, errors
 
 
 def error_field(message: str, keys: Iterable[str]) -> str:
