@@ -68,3 +68,21 @@ class TestResultsInOperatorUnits:
         )
         app, _ = build_app(tmp_path, settings=settings)
         assert snap_compare(app, run_before=run_and_judge, press=["enter"], terminal_size=size)
+
+
+@pytest.mark.parametrize("size", SIZES)
+class TestOptionsScreen:
+    def test_two_point_options(
+        self, snap_compare: SnapCompare, tmp_path: Path, size: tuple[int, int]
+    ) -> None:
+        app, _ = build_app(tmp_path)
+
+        async def options(pilot: Pilot[int]) -> None:
+            await run_and_judge(pilot)
+            await pilot.press("c")
+            await pilot.app.workers.wait_for_complete()
+            await pilot.pause()
+            await pilot.press("o")
+            await pilot.pause()
+
+        assert snap_compare(app, run_before=options, terminal_size=size)
