@@ -26,9 +26,19 @@ start = time.perf_counter()
 import asyncio
 from pathlib import Path
 import tempfile
-from tdid_tui.app import make_app
+from tdid_tui.app import TdidApp, make_app
 from tdid_tui.config import ConsoleSettings
 imported = time.perf_counter()
+
+# The first frame of the settings screen: the moment Textual hands the composed screen to the
+# driver to write to the terminal (headless here, so nothing is written).
+frames = []
+display = TdidApp._display
+def first_frame(self, screen, renderable):
+    if renderable is not None and not frames and type(screen).__name__ == "SetupScreen":
+        frames.append(time.perf_counter())
+    return display(self, screen, renderable)
+TdidApp._display = first_frame
 
 async def first_screen():
     folder = Path(tempfile.mkdtemp())
@@ -36,19 +46,25 @@ async def first_screen():
                    settings_path=folder / "c.json")
     async with app.run_test(size=(80, 24)) as pilot:
         await pilot.pause()
-        shown = time.perf_counter()
+        idle = time.perf_counter()
         assert type(app.screen).__name__ == "SetupScreen"
     app.shutdown()
-    return shown
+    return idle
 
-shown = asyncio.run(first_screen())
-print(f"{imported - start:.4f} {shown - start:.4f}")
+idle = asyncio.run(first_screen())
+print(f"{imported - start:.4f} {frames[0] - start:.4f} {idle - start:.4f}")
 """
 
 
 def startup(repeats: int) -> None:
-    """Wall time of a fresh ``python`` process until the settings screen is composed."""
-    totals, imports, screens = [], [], []
+    """Wall time of a fresh ``python`` process until the settings screen's first frame.
+
+    Also reported: when the console is first idle. The planner watches the plant at rest for
+    two seconds in a thread from the first frame on (its noise and drift fill the form), and
+    the test driver's idle wait includes part of that watch; the operator sees the form at
+    the first frame.
+    """
+    totals, imports, frames, idles = [], [], [], []
     for _ in range(repeats):
         begin = time.perf_counter()
         output = subprocess.run(
@@ -56,11 +72,13 @@ def startup(repeats: int) -> None:
         ).stdout.split()
         totals.append(time.perf_counter() - begin)
         imports.append(float(output[0]))
-        screens.append(float(output[1]))
+        frames.append(float(output[1]))
+        idles.append(float(output[2]))
     print(
-        f"Startup (median of {repeats}): imports {np.median(imports):.3f} s, first screen"
-        f" {np.median(screens):.3f} s after interpreter start, whole process incl. exit"
-        f" {np.median(totals):.3f} s (target first screen < 1.5 s)"
+        f"Startup (median of {repeats}): imports {np.median(imports):.3f} s, first frame of the"
+        f" settings screen {np.median(frames):.3f} s after interpreter start (target < 1.5 s);"
+        f" first idle {np.median(idles):.3f} s (the watch at rest runs from the first frame);"
+        f" whole process incl. exit {np.median(totals):.3f} s"
     )
 
 

@@ -39,7 +39,6 @@ from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, signal
 
 from engine.controller import DiscretePID, PIDSettings
 from engine.data import ExperimentData
@@ -219,6 +218,8 @@ def _smoothing_window(n: int, noise: float) -> int:
 
 
 def _smooth(z: FloatArray, window: int) -> FloatArray:
+    from scipy import signal
+
     if window < 5 or z.size <= window:
         return z
     return np.asarray(signal.savgol_filter(z, window, 2, mode="interp"), dtype=float)
@@ -453,6 +454,8 @@ def _final_value(
     oscillation decays; the loop still counts as not settled if what is left at the end exceeds
     a third of the first overshoot.
     """
+    from scipy import optimize
+
     window = _smoothing_window(z.size, noise)
     tail_smooth = _smooth(z, window)[-tail:]
     ripple = float(np.max(tail_smooth) - np.min(tail_smooth)) / 2.0
@@ -705,6 +708,8 @@ def closed_loop_step(
     :func:`simulate_closed_loop` while the controller output stays inside its limits. With
     ``with_input=False`` the returned Δu is empty (saves one filter in the optimisers).
     """
+    from scipy import signal
+
     loop_num, den = closed_loop_transfer_function(model, settings, sample_period)
     b_ctrl, _ = _controller_polynomials(settings, sample_period)
     a_plant = plant_transfer_function(model, sample_period)[1] if with_input else None
@@ -725,6 +730,8 @@ def validate_closed_loop(
     The loop starts at rest at (u_before, y_before) and follows the recorded setpoint; when the
     record shows the controller output pinned at a limit, that limit is imposed as well.
     """
+    from scipy import signal
+
     u = np.asarray(data.u, dtype=float)
     if not step.saturated:
         # A linear loop from rest: y − y_before = T(z)[r − y_before] exactly (deviation
@@ -825,6 +832,8 @@ def match_characteristic_points(
     Raises:
         IdentificationError: no start led to an underdamped model loop.
     """
+    from scipy import optimize
+
     measured = step.points
     horizon = measured.t_p2 + 1.5 * (measured.t_m1 - measured.t_p1)
     noise_floor = step.noise_std / max(measured.z_p1 - step.z_final, 1e-12)

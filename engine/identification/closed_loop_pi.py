@@ -88,7 +88,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import optimize
 
 from engine.data import ExperimentData
 from engine.errors import IdentificationError
@@ -149,6 +148,8 @@ def phase_crossover(K: float, zeta: float, tau: float, d: float) -> tuple[float,
     Raises:
         IdentificationError: d ≤ 0 (the rational part alone never reaches −π).
     """
+    from scipy import optimize
+
     if d <= 0.0:
         raise IdentificationError(
             f"the closed-loop approximation has no positive dead time (d = {d:.3g} s from "
@@ -234,6 +235,8 @@ def suganda_time_parameter(
     Raises:
         IdentificationError: no sign change of eq. 3.63 where ζm is real.
     """
+    from scipy import optimize
+
     target = d_m * omega_c - 0.5 * math.pi
 
     def phase_error(tau_m: float) -> float:

@@ -41,7 +41,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
 
 from engine.data import ExperimentData
 from engine.errors import IdentificationError
@@ -314,6 +313,7 @@ def _refine(
     keep: int = 4,
 ) -> tuple[_Refined, int]:
     """Minimise J from the ``keep`` best starts (see :func:`_screen`); the best and the count."""
+    from scipy.optimize import least_squares
 
     def residual(x: FloatArray) -> FloatArray:
         error = weights * (response(x, w)[0] - g)

@@ -30,8 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import curve_fit, minimize_scalar
-from scipy.signal import savgol_filter
 
 from engine.data import ExperimentData
 from engine.errors import IdentificationError, TdidValueError
@@ -149,6 +147,8 @@ def kink_tangent(features: StepFeatures, raw: FloatArray) -> Tangent | None:
     tangent at t0 has slope A/T. For a FOPDT that local model is exact, so t0 = d and A/T = 1/τ.
     Returns None when the early rise is accelerating (c2 > 0: a smooth inflection, not a kink).
     """
+    from scipy.optimize import curve_fit, minimize_scalar
+
     t = features.t_after
     reached = np.nonzero(features.normalised >= 0.3)[0]
     if reached.size == 0 or reached[0] < 6:
@@ -209,6 +209,8 @@ def steepest_tangent(
     Raises:
         IdentificationError: the response has no rising part to put a tangent on.
     """
+    from scipy.signal import savgol_filter
+
     n = derivative_window(features, raw, h) if window is None else window
     t = features.t_after
     if n <= 2:

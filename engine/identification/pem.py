@@ -51,10 +51,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize, signal
 
 from engine.data import ExperimentData
 from engine.errors import IdentificationError, ModelError
@@ -62,6 +62,10 @@ from engine.identification.base import IdentificationResult, Options, option_flo
 from engine.identification.validation import fit_metrics
 from engine.models import FOPDT, IPDT, SOPDT, DelayedModel, SOPDTZeta
 from engine.simulation import simulate
+
+if TYPE_CHECKING:
+    # scipy is imported where it is used: the console lists the methods at startup.
+    from scipy import optimize
 
 FloatArray = NDArray[np.float64]
 
@@ -347,6 +351,8 @@ def _shifted_costs(
     only range sums of x², x·r, r², x, r (prefix sums) and the cross-correlations of x and r with
     y (one FFT each), so all shifts cost about as much as one fit.
     """
+    from scipy import signal
+
     y = np.where(problem.mask, problem.y, 0.0)
     n = y.size
     first = int(np.argmax(problem.mask))
@@ -402,6 +408,8 @@ def _local_search(
     polish: bool,
 ) -> optimize.OptimizeResult | None:
     """Bounded trust-region least squares on the nonlinear parameters from ``point``."""
+    from scipy import optimize
+
     x0 = np.clip(np.asarray(point, dtype=float), lower, upper)
     # ftol 1e-10 still resolves parameters to ~1e-7 relative on exact data; a tighter one only
     # makes over-parameterised fits (τ2 → 0 on a first-order plant) crawl along their valley
@@ -489,6 +497,7 @@ def fit_output_error(
         IdentificationError: the input never changes, the output never moves, or no start
             produced a valid model.
     """
+
     structure = STRUCTURES[structure_id]
     duration = data.duration
     if duration <= 0.0:

@@ -28,9 +28,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import signal
-from scipy.optimize import brentq
-from scipy.signal import savgol_filter
 
 from engine.data import ExperimentData
 from engine.errors import IdentificationError, TdidValueError
@@ -300,6 +297,8 @@ def relay_cycles(data: ExperimentData, max_cycles: int = 5) -> RelayCycles:
     Raises:
         IdentificationError: no sustained oscillation (too few switches or cycles).
     """
+    from scipy.signal import savgol_filter
+
     experiment = relay_experiment(data)
     t = data.t - data.t[0]
     u, y = data.u, data.y
@@ -625,6 +624,8 @@ def _relay_loop_segments(
     starts there. y[k] depends on inputs before k only (the plant is measured before it is
     driven: ``b_rational[0]`` = 0), so the result equals the stepwise loop sample for sample.
     """
+    from scipy import signal
+
     v = np.zeros(samples)  # input deviations decided so far
     y = np.empty(samples)
     order = max(a.size, b_rational.size) - 1
@@ -907,6 +908,8 @@ def frequency_comparison(
 
 def fopdt_ultimate(model: FOPDT) -> UltimatePoint:
     """Exact ultimate point of a FOPDT: ωu·d + atan(ωu·τ) = π, Ku = √(1 + (ωu τ)²)/K."""
+    from scipy.optimize import brentq
+
     tau, d = model.tau, model.d
     if d <= 0.0:
         raise IdentificationError("a FOPDT without dead time has no ultimate point")

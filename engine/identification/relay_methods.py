@@ -49,7 +49,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq, minimize_scalar
 
 from engine.data import ExperimentData
 from engine.errors import IdentificationError, TdidValueError
@@ -170,6 +169,8 @@ def fopdt_from_symmetric_relay(
     Raises:
         IdentificationError: no FOPDT with this dead time produces that oscillation.
     """
+    from scipy.optimize import brentq
+
     if d <= 0.0:
         raise IdentificationError("the dead time must be positive for the relay back-calculation")
     if half_period <= d or (epsilon <= 0.0 and half_period >= 2.0 * d):
@@ -524,6 +525,8 @@ def sopdt_from_relay(
     Raises:
         IdentificationError: d ≥ P/2, or no real pair fits (the poles would be complex).
     """
+    from scipy.optimize import brentq, minimize_scalar
+
     if not 0.0 < d < half_period:
         raise IdentificationError(
             f"the dead time ({d:.4g} s) must be positive and shorter than the half-period "

@@ -64,7 +64,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import optimize
 
 from engine.controller import PIDSettings
 from engine.errors import TdidValueError
@@ -518,6 +517,8 @@ def _plan_pulse(ctx: _Context, method: str | None) -> ExperimentPlan:
 
 def _magnitude_frequency(model: DelayedModel, gain: float, ratio: float, upper: float) -> float:
     """The lowest ω (rad/s) where |G(jω)|/|K| falls to ``ratio`` (searched below ``upper``)."""
+    from scipy import optimize
+
     grid = np.logspace(math.log10(upper) - 6.0, math.log10(upper), 600)
     excess = np.abs(frequency_response(model, grid)) / abs(gain) - ratio
     below = np.flatnonzero(excess <= 0.0)
@@ -706,6 +707,8 @@ def _kc_for_overshoot(
     model: DelayedModel, scales: TimeScales, h: float, Ti: float | None, target: float
 ) -> float:
     """Kc (sign of the process gain) giving ``target`` overshoot on the prior, by ``brentq``."""
+    from scipy import optimize
+
     ku = scales.ultimate_gain
     sign = 1.0 if scales.gain >= 0 else -1.0
     horizon = 30.0 * max(scales.residence, 10.0 * h) + (0.0 if Ti is None else 10.0 * Ti)

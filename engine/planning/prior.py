@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import optimize
 
 from engine.errors import TdidValueError
 from engine.models import (
@@ -205,6 +204,8 @@ def phase_crossover(model: DelayedModel) -> tuple[float, float] | None:
     The phase is unwrapped over a log grid from 1e-4 to 1e3 times 1/T_ar, then the crossing is
     refined by ``brentq`` on the unwrapped phase.
     """
+    from scipy import optimize
+
     lag, _ = _lag(model)
     scale = max(lag + model.dead_time, 1e-9)
     grid = np.logspace(-4, 3, 1400) / scale

@@ -250,6 +250,12 @@ Set the experiment the chosen method needs, then start it.
         self.set_class(self.size.width >= WIDE_COLUMNS, "-wide")
         if self.planned:
             self.experiment_plan = None
+            # After the form is drawn: the watch at rest runs the plant in a thread, which
+            # would otherwise share the interpreter with the first layout.
+            self.call_after_refresh(self._start_plan)
+
+    def _start_plan(self) -> None:
+        if self.is_attached:
             self._plan_worker = self.plan_defaults(self.kind, self.method)
 
     def on_resize(self, event: events.Resize) -> None:
