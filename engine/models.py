@@ -368,6 +368,66 @@ def to_control(model: DelayedModel, pade_order: int | None = None) -> Any:
     return rational * control.tf(pade_num, pade_den)
 
 
+#: Padé order of the delay in an exported python-control script's ``G`` (``with_pade(n)``
+#: gives others). Order 5 keeps the phase error of e^{-jωd} below 1e-4 rad up to ω·d = 3.5,
+#: past the ultimate frequency of any FOPDT (ω_u·d < π); the test measures it.
+EXPORT_PADE_ORDER = 5
+
+_CONTROL_SCRIPT = '''"""{title}
+
+Model: {structure} {parameters}
+
+python-control has no exact continuous dead time: G_rational and DEAD_TIME are exact, G uses
+a Padé approximation of the delay (with_pade(order) for another order).
+"""
+
+import control
+
+G_rational = control.tf([{numerator}], [{denominator}])
+DEAD_TIME = {dead_time!r}  # seconds
+
+
+def with_pade(order: int = {order}) -> control.TransferFunction:
+    """The model with its dead time replaced by a Padé approximation of ``order``."""
+    if DEAD_TIME == 0.0:
+        return G_rational
+    num, den = control.pade(DEAD_TIME, order)
+    return G_rational * control.tf(num, den)
+
+
+G = with_pade()
+'''
+
+
+def control_source(model: DelayedModel, title: str) -> str:
+    """A self-contained Python script that rebuilds ``model`` with python-control.
+
+    python-control has no exact dead time for continuous systems, so the script keeps the
+    rational part ``G_rational`` and the dead time ``DEAD_TIME`` (seconds) exactly, and builds
+    ``G`` with a Padé approximation of order :data:`EXPORT_PADE_ORDER` (``with_pade(order)``
+    for another). Numbers are written with ``repr``, so they round-trip exactly.
+
+    Args:
+        model: any delayed model.
+        title: the first line of the script's docstring (what the model is, where from).
+    """
+    num, den = model.rational()
+    fields = model.as_dict()
+    return _CONTROL_SCRIPT.format(
+        title=" ".join(title.replace('"', "'").split()),
+        structure=fields.get("structure", "?"),
+        parameters=", ".join(
+            f"{key}={value!r}"
+            for key, value in fields.items()
+            if key != "structure" and isinstance(value, float)
+        ),
+        numerator=", ".join(repr(float(c)) for c in num),
+        denominator=", ".join(repr(float(c)) for c in den),
+        dead_time=float(model.dead_time),
+        order=EXPORT_PADE_ORDER,
+    )
+
+
 def model_from_dict(data: dict[str, Any]) -> DelayedModel:
     """Inverse of ``as_dict``: rebuild a model from its JSON form.
 

@@ -164,7 +164,8 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
   drives the model; the fit and the overlay are shown).
 - **C** compares every method that can use this experiment on the same data.
 - **E** exports: the session report (Markdown and HTML with SVG plots), this run's data as CSV
-  and its model as JSON, next to the session file.
+  and its model as JSON and as a python-control script (the rational part and the dead time
+  exact, and a Padé `G`), next to the session file.
 - **N** sets up a new run; **Esc** goes back (to the session browser if it opened this).
 """
 

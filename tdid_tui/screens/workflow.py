@@ -953,7 +953,8 @@ class Workbench:
 
     def export(self, outcome: RunOutcome) -> list[Path]:
         """Write the session report (Markdown and HTML), the run's data as CSV and its model as
-        JSON next to the session file; returns the files written.
+        JSON and as a python-control script (``engine.models.control_source``) next to the
+        session file; returns the files written.
 
         Raises:
             TdidValueError: a file cannot be written.
@@ -982,6 +983,15 @@ class Workbench:
                     encoding="utf-8",
                 )
                 written.append(model_path)
+                from engine.models import control_source
+
+                script_path = model_path.with_suffix(".py")
+                title = (
+                    f"{result.model.as_dict().get('structure', 'model').upper()} by"
+                    f" {outcome.analysis.method} from experiment {number} of {base.name}"
+                )
+                script_path.write_text(control_source(result.model, title), encoding="utf-8")
+                written.append(script_path)
         except OSError as error:
             raise TdidValueError(f"cannot write next to {base}: {error.strerror}") from None
         return written

@@ -187,6 +187,7 @@ async def test_browser_open_replay_reidentify_compare_validate_report(
     names = sorted(path.name for path in written)
     assert names == [
         "past-experiment1-graphical.json",
+        "past-experiment1-graphical.py",
         "past-experiment1.csv",
         "past-report.html",
         "past-report.md",
@@ -236,6 +237,7 @@ async def test_report_of_a_relay_run_carries_the_model_and_the_ultimate_point(
         written = screen.exported
     assert {path.name for path in written} == {
         "session-experiment1-relay-ultimate.json",
+        "session-experiment1-relay-ultimate.py",
         "session-experiment1.csv",
         "session-report.html",
         "session-report.md",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 from console_support import build_app
@@ -130,6 +131,7 @@ async def test_export_writes_report_csv_and_model(tmp_path: Path) -> None:
     names = sorted(path.name for path in written)
     assert names == [
         "session-experiment1-two-point.json",
+        "session-experiment1-two-point.py",
         "session-experiment1.csv",
         "session-report.html",
         "session-report.md",
@@ -141,6 +143,10 @@ async def test_export_writes_report_csv_and_model(tmp_path: Path) -> None:
     model = json.loads((tmp_path / "session-experiment1-two-point.json").read_text())
     assert outcome.analysis.result is not None
     assert model["model"] == pytest.approx(outcome.analysis.result.model.as_dict())
+    # The python-control script rebuilds the same model (its exactness: test_control_export).
+    script: dict[str, Any] = {}
+    exec((tmp_path / "session-experiment1-two-point.py").read_text(), script)
+    assert script["DEAD_TIME"] == outcome.analysis.result.model.dead_time
     report = (tmp_path / "session-report.md").read_text()
     assert "step:amplitude=1,start=1" in report
     assert "<svg" in (tmp_path / "session-report.html").read_text()
