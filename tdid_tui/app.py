@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 
 from textual.app import App
 from textual.binding import Binding, BindingType
+from textual.notifications import SeverityLevel
 from textual.screen import Screen
 
 from engine.plant import Clock, MonotonicClock, Plant
@@ -98,6 +99,20 @@ class TdidApp(App[int]):
     def settings(self, settings: ConsoleSettings) -> None:
         self._settings = settings
         self.workbench.controller_structure = settings.controller_structure
+
+    def notify(
+        self,
+        message: str,
+        *,
+        title: str = "",
+        severity: SeverityLevel = "information",
+        timeout: float | None = None,
+        markup: bool = True,
+    ) -> None:
+        """Notifications are plain text: they quote what the operator typed and the engine's
+        messages, and a stray ``[`` in those must not be read as markup (``markup`` is
+        accepted for Textual's signature and ignored)."""
+        super().notify(message, title=title, severity=severity, timeout=timeout, markup=False)
 
     def controller_units(self) -> ControllerUnits:
         """The operator's controller (structure, time unit, gain form) from the settings,

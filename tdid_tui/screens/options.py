@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import ClassVar
 
+from rich.markup import escape
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical, VerticalScroll
@@ -77,7 +78,7 @@ them (no new test); the model is stored in the session beside the others. **Esc*
         for widget in self.query(".options-error").results(Static):
             key = (widget.id or "").removeprefix("error-")
             message = errors.get(key, "")
-            widget.update(f"✗ {message}" if message else "")
+            widget.update(f"✗ {escape(message)}" if message else "")
         return None if errors else options
 
     def on_input_changed(self, event: Input.Changed) -> None:

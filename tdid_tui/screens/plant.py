@@ -21,6 +21,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from rich.markup import escape
 from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -613,7 +614,7 @@ Choose the process to identify, then watch it at rest before anything is changed
             field_id = (widget.id or "").removeprefix("error-")
             key = next((k for k, ident in fields.items() if ident == f"field-{field_id}"), None)
             message = check.errors.get(key, "") if key is not None else ""
-            widget.update(f"✗ {message}" if message else "")
+            widget.update(f"✗ {escape(message)}" if message else "")
             widget.display = bool(message)
             self.query_one(f"#field-{field_id}", Input).set_class(bool(message), "-invalid")
         self._show_status()

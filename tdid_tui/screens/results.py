@@ -9,6 +9,7 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from rich.markup import escape
 from textual import work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -73,7 +74,7 @@ def model_lines(
         return [
             f"[b]{name}[/b]",
             "",
-            f"[b]No model[/b]: {analysis.error}",
+            f"[b]No model[/b]: {escape(analysis.error or '')}",
             "",
             "The data are kept: C compares the other methods on them, and O there identifies"
             " again with other options.",
@@ -114,7 +115,7 @@ def model_lines(
     )
     warnings = [*result.warnings, *(uncertainty.warnings if uncertainty is not None else [])]
     if warnings:
-        lines.extend(f"[b]⚠[/b] {warning}" for warning in warnings)
+        lines.extend(f"[b]⚠[/b] {escape(warning)}" for warning in warnings)
     else:
         lines.append("No warnings.")
     return lines

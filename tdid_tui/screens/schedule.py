@@ -24,6 +24,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
+from rich.markup import escape
 from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -505,7 +506,9 @@ chosen method identifies K, τ and d from that step.
         self.plan = check.plan
         for key in FIELDS:
             message = check.errors.get(key, "")
-            self.query_one(f"#error-{key}", Static).update(f"✗ {message}" if message else "")
+            self.query_one(f"#error-{key}", Static).update(
+                f"✗ {escape(message)}" if message else ""
+            )
             self.query_one(f"#field-{key}", Input).set_class(bool(message), "-invalid")
         if not self.running:
             self._show_status()

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from rich.markup import escape
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, VerticalScroll
@@ -292,7 +293,7 @@ no limit beyond the plant's own.
         for widget in self.query(".settings-error").results(Static):
             key = (widget.id or "").removeprefix("error-")
             message = check.errors.get(key, "")
-            widget.update(f"✗ {message}" if message else "")
+            widget.update(f"✗ {escape(message)}" if message else "")
         return check
 
     def on_input_changed(self, event: Input.Changed) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 from typing import TYPE_CHECKING, Any, ClassVar
 
+from rich.markup import escape
 from textual import events, on, work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -349,7 +350,7 @@ Set the experiment the chosen method needs, then start it.
         for widget in self.query(".setup-error").results(Static):
             key = (widget.id or "").removeprefix("error-")
             message = check.errors.get(key, "")
-            widget.update(f"✗ {message}" if message else "")
+            widget.update(f"✗ {escape(message)}" if message else "")
             field = self.query_one(f"#field-{key}", Input)
             field.set_class(bool(message), "-invalid")
         self.plan = check.plan
@@ -362,7 +363,9 @@ Set the experiment the chosen method needs, then start it.
         if plan is None:
             general = self.errors.get("form")
             summary.update(
-                f"[b]✗[/b] {general}" if general else "[b]✗[/b] Fix the fields marked ✗ to start."
+                f"[b]✗[/b] {escape(general)}"
+                if general
+                else "[b]✗[/b] Fix the fields marked ✗ to start."
             )
             summary.set_class(True, "-invalid")
             return
@@ -385,9 +388,9 @@ Set the experiment the chosen method needs, then start it.
         guard = f" Safety: {', '.join(limits)}." if limits else ""
         if plan.options:
             options = ", ".join(f"{key}={value}" for key, value in plan.options.items())
-            guard = f" Options: {options}.{guard}"
+            guard = f" Options: {escape(options)}.{guard}"
         summary.update(
-            f"Ready: [b]{plan.experiment_spec}[/b] for {plan.duration:g} s every"
+            f"Ready: [b]{escape(plan.experiment_spec)}[/b] for {plan.duration:g} s every"
             f" {plan.sample_period:g} s ({plan.sample_count} samples).{guard}"
             " Enter or Ctrl+R starts."
         )

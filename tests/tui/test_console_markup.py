@@ -1,0 +1,60 @@
+"""Text the operator types is shown as text: a stray ``[`` or ``[/b]`` (Rich markup) in any
+field, in an option value the method refuses or in a notification never breaks a screen."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from console_support import build_app
+from textual.pilot import Pilot
+from textual.widgets import Input, Static
+
+from tdid_tui.screens.results import ResultsScreen
+from tdid_tui.screens.settings import SettingsScreen
+from tdid_tui.screens.setup import SetupScreen
+
+SIZE = (80, 24)
+MARKUP = "[/b]"
+
+
+async def settle(pilot: Pilot[int]) -> None:
+    for _ in range(3):
+        await pilot.app.workers.wait_for_complete()
+        await pilot.pause()
+
+
+def text_of(pilot: Pilot[int], selector: str) -> str:
+    return str(pilot.app.screen.query_one(selector, Static).render())
+
+
+@pytest.mark.parametrize("field", ["amplitude", "duration", "input_max", "option-pair"])
+async def test_markup_in_a_setup_field_is_shown_as_text(tmp_path: Path, field: str) -> None:
+    app, plant = build_app(tmp_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.screen.query_one(f"#field-{field}", Input).value = MARKUP
+        await pilot.pause()
+        await pilot.press("ctrl+r")  # refused or run: either way nothing breaks
+        await settle(pilot)
+        if field == "option-pair":
+            # A value the method refuses: the run is kept, the result says why, verbatim.
+            assert isinstance(app.screen, ResultsScreen)
+            assert MARKUP in text_of(pilot, "#results-summary")
+        else:
+            assert isinstance(app.screen, SetupScreen)
+            assert MARKUP in text_of(pilot, f"#error-{field}")
+            assert plant.writes == []
+
+
+async def test_markup_in_a_settings_field_is_shown_as_text(tmp_path: Path) -> None:
+    app, _ = build_app(tmp_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        await pilot.press("f7")
+        app.screen.query_one("#field-step_amplitude", Input).value = MARKUP
+        await pilot.pause()
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        assert isinstance(app.screen, SettingsScreen)
+        assert MARKUP in text_of(pilot, "#error-step_amplitude")
