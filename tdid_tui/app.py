@@ -135,6 +135,10 @@ class TdidApp(App[int]):
 
         if isinstance(self.screen, SettingsScreen):
             return
+        if self.running_screens():
+            # The run's end replaces the top screen with its result; settings wait for it.
+            self.notify("The settings open once the run has ended.", severity="warning")
+            return
 
         def saved(changes: dict[str, Any] | None) -> None:
             if not changes:
@@ -173,6 +177,11 @@ class TdidApp(App[int]):
         return ResultsScreen(outcome, session_label=self.session_label if own else None)
 
     def on_run_finished(self, message: RunFinished) -> None:
+        """The run's result replaces its run screen (and the help opened over it)."""
+        from tdid_tui.screens.run import RunScreen
+
+        while len(self.screen_stack) > 2 and not isinstance(self.screen, RunScreen):
+            self.pop_screen()
         self.switch_screen(self.results_screen(message.outcome))
 
     def open_browser(self, directory: Path | None = None) -> None:

@@ -203,7 +203,9 @@ the measured output. A method that cannot use the data says why.
         """Leave the comparison and put the new result in place of the old one."""
         from tdid_tui.screens.results import ResultsScreen
 
-        self.app.pop_screen()
+        # Whatever was opened over the comparison meanwhile (help, settings) goes with it.
+        while self in self.app.screen_stack and len(self.app.screen_stack) > 1:
+            self.app.pop_screen()
         below: Any = self.app.screen
         label = below.session_label if isinstance(below, ResultsScreen) else None
         if isinstance(below, ResultsScreen):

@@ -245,6 +245,7 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
             outcome.analysis.result is None
             or outcome.uncertainty is not None
             or not self.tdid.settings.parameter_uncertainty
+            or (self._uncertainty_worker is not None and self._uncertainty_worker.is_running)
         ):
             return
         self._uncertainty_worker = self.estimate_uncertainty()

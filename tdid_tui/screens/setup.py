@@ -332,6 +332,18 @@ Set the experiment the chosen method needs, then start it.
             for key in load_all()[self.method].options
         }
 
+    def settings_changed(self) -> None:
+        """F7 saved: the safety fields take this plant's saved limits (the run would otherwise
+        go with the form's old ones, and remember those over the new)."""
+        info = self.tdid.workbench.plant.info
+        remembered = self.tdid.settings.safety_limits.get(info.spec, {})
+        for key in SAFETY_FIELDS:
+            value = remembered.get(key)
+            field = self.query_one(f"#field-{key}", Input)
+            field.value = "" if value is None else f"{value:g}"
+            self._composed[key] = field.value
+        self._check()
+
     def _safety_values(self) -> dict[str, str]:
         return {key: self.query_one(f"#field-{key}", Input).value for key in SAFETY_FIELDS}
 

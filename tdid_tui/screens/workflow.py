@@ -716,6 +716,11 @@ class Workbench:
             session_path=outcome.session_path,
             data=outcome.data,
         )
+        if outcome.compared:
+            # The other methods are already applied (and stored): the comparison carries over.
+            others = [outcome.analysis, *outcome.comparisons]
+            new.comparisons = [other for other in others if other is not analysis]
+            new.compared = True
         new.suggestions, new.ratio = tuning_for(analysis, self.controller_structure)
         if analysis.result is not None and outcome.session_path == self.store.path:
             self.last_model = (analysis.result.model, outcome.experiment_id)

@@ -133,3 +133,54 @@ async def test_a_bad_option_is_shown_and_nothing_is_identified(
         await pilot.press("escape")
         await pilot.pause()
         assert app.screen is compare
+
+
+async def test_comparing_again_after_adopting_stores_nothing_twice(
+    tmp_path: Path, step_methods: list[str]
+) -> None:
+    """Adopting keeps the comparison: C again shows the same models and stores no copies."""
+    app, _ = build_app(tmp_path)
+    async with app.run_test(size=SIZE) as pilot:
+        compare = await to_comparison(pilot)
+        compare.query_one("#compare-table", DataTable).move_cursor(row=1)
+        await pilot.press("u")
+        await settle(pilot)
+        assert isinstance(app.screen, ResultsScreen)
+        await pilot.press("c")
+        await settle(pilot)
+        again = app.screen
+        assert isinstance(again, CompareScreen)
+        assert [a.method for a in again.analyses()] == ["area", "two-point", "graphical"]
+        await pilot.press("ctrl+q")
+    with Session.open(tmp_path / "session.tdid") as session:
+        assert [m.method for m in session.models()] == ["two-point", "area", "graphical"]
+
+
+async def test_a_late_reidentification_under_the_help_replaces_the_result(
+    tmp_path: Path, step_methods: list[str]
+) -> None:
+    """F1 opened over the comparison while the method runs: the new result still takes the
+    old one's place, and nothing of the comparison is left on the stack."""
+    import threading
+
+    app, _ = build_app(tmp_path)
+    release = threading.Event()
+    original = app.workbench.reanalyse
+
+    def held(*args: object, **kwargs: object) -> object:
+        release.wait(10)
+        return original(*args, **kwargs)  # type: ignore[arg-type]
+
+    app.workbench.reanalyse = held  # type: ignore[method-assign]
+    async with app.run_test(size=SIZE) as pilot:
+        await to_comparison(pilot)
+        await pilot.press("o")
+        await pilot.pause()
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        await pilot.press("f1")
+        await pilot.pause()
+        release.set()
+        await settle(pilot)
+        kinds = [type(screen).__name__ for screen in app.screen_stack[1:]]
+        assert kinds == ["SetupScreen", "ResultsScreen"]

@@ -264,3 +264,42 @@ async def test_safety_limits_are_remembered_for_the_plant(tmp_path: Path) -> Non
         assert app.screen.query_one("#field-output_high", Input).value == "9"
     saved = json.loads((tmp_path / "config" / "console.json").read_text())
     assert saved["safety_limits"] == {"pt326:seed=1": {"input_max": 6.0, "output_high": 9.0}}
+
+
+async def test_limits_saved_in_the_settings_reach_the_open_form(tmp_path: Path) -> None:
+    """F7 → Input at most 6 → Ctrl+S: the form behind takes it, and the run goes with it."""
+    app, plant = build_app(tmp_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        await pilot.press("f7")
+        await type_into(pilot, "input_max", "6")
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        setup = app.screen
+        assert isinstance(setup, SetupScreen)
+        assert setup.query_one("#field-input_max", Input).value == "6"
+        assert setup.plan is not None and setup.plan.safety.input_max == 6.0
+        await pilot.press("ctrl+r")
+        await settle(pilot)
+        assert app.settings.safety_limits == {"pt326:seed=1": {"input_max": 6.0}}
+    assert max(plant.writes) <= 6.0
+
+
+async def test_settings_wait_for_the_end_of_a_run(tmp_path: Path) -> None:
+    from console_support import GatedClock
+
+    from tdid_tui.screens.run import RunScreen
+
+    clock = GatedClock(free_samples=20)
+    app, _ = build_app(tmp_path, clock=clock)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        await pilot.press("ctrl+r")
+        await pilot.pause()
+        assert clock.gated.wait(10)
+        await pilot.press("f7")
+        await pilot.pause()
+        assert isinstance(app.screen, RunScreen)
+        await pilot.press("escape")
+        await settle(pilot)
+        assert not isinstance(app.screen, SettingsScreen)
