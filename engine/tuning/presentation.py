@@ -215,7 +215,7 @@ def written_parameters(
         ]
         tf = time("Tf")
         parameters.append(WrittenParameter("Tf", tf if tf else None, time_unit))
-        return parameters
+        return parameters + _weights(settings, derivative=bool(kd))
     parameters = [
         _proportional(_finite_or_none(settings.get("Kc")), units, "Kc"),
         WrittenParameter("Ti", time("Ti"), time_unit),
@@ -223,7 +223,22 @@ def written_parameters(
     ]
     if parameters[2].value is not None:
         parameters.append(WrittenParameter("N", _finite_or_none(settings.get("N")), ""))
-    return parameters
+    return parameters + _weights(settings, derivative=parameters[2].value is not None)
+
+
+def _weights(settings: Mapping[str, Any], *, derivative: bool) -> list[WrittenParameter]:
+    """The set-point weights when they are not the plain error feedback: b ≠ 1 (e.g. the
+    κ-τ rules' b, Åström & Hägglund 2006) and, with derivative action, c ≠ 0 (0 puts the
+    derivative on the measurement). A controller typed in without them responds to setpoint
+    changes differently from the figures shown, so they are written out."""
+    weights = []
+    b = _finite_or_none(settings.get("b"))
+    if b is not None and b != 1.0:
+        weights.append(WrittenParameter("b", b, ""))
+    c = _finite_or_none(settings.get("c"))
+    if derivative and c is not None and c != 0.0:
+        weights.append(WrittenParameter("c", c, ""))
+    return weights
 
 
 def controller_action(suggestion: Mapping[str, Any]) -> str:

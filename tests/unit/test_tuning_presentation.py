@@ -188,3 +188,18 @@ def test_objective_selection_orders_by_the_measured_figure() -> None:
         },
     ]
     assert [s["id"] for s in select_for_objective(rows, "robust")] == ["b", "a", "c"]
+
+
+def test_setpoint_weights_are_written_when_they_matter() -> None:
+    """The κ-τ PI rule's b < 1 (Åström & Hägglund 2006, §7.5) changes the setpoint response,
+    so it is written out; a plain rule (b = 1, derivative on the measurement) adds nothing."""
+    kappa = next(
+        s.as_dict()
+        for s in suggest(FOPDT(K=-2.0, tau=10.0, d=3.0))
+        if s.rule.id == "ah-kt-ms14-pid"
+    )
+    written = by_name(written_parameters(kappa, ControllerUnits()))
+    assert written["b"] == pytest.approx(kappa["settings"]["b"])
+    assert kappa["settings"]["b"] != 1.0
+    plain = by_name(written_parameters(zn_pid(), ControllerUnits()))
+    assert "b" not in plain and "c" not in plain
