@@ -18,7 +18,7 @@ from textual.binding import Binding, BindingType
 from textual.notifications import SeverityLevel
 from textual.screen import Screen
 
-from engine.plant import Clock, MonotonicClock, Plant
+from engine.plant import Clock, MonotonicClock, Plant, PlantInfo
 from engine.tuning.presentation import ControllerUnits
 from tdid_tui.config import ConsoleSettings, load_settings, save_settings
 from tdid_tui.messages import NewRunRequested, RunFinished
@@ -114,17 +114,26 @@ class TdidApp(App[int]):
         accepted for Textual's signature and ignored)."""
         super().notify(message, title=title, severity=severity, timeout=timeout, markup=False)
 
-    def controller_units(self) -> ControllerUnits:
-        """The operator's controller (structure, time unit, gain form) from the settings,
-        with the plant's input range as the actuator span unless the settings give one."""
-        info = self.workbench.plant.info
+    def controller_units(self, info: PlantInfo | None = None) -> ControllerUnits:
+        """The operator's controller (structure, time unit, gain form) from the settings, for
+        the plant ``info`` (default: the console's).
+
+        The spans in the settings are the console's plant's: for a run made on another plant
+        (from a session file) the actuator span is that plant's input range and the
+        transmitter span is not known, so its gains stay in engineering units.
+        """
+        current = self.workbench.plant.info
+        info = current if info is None else info
         settings = self.settings
+        own = info.spec == current.spec
         return ControllerUnits(
             structure=settings.controller_structure,
             time_unit=settings.time_unit,
             gain_form=settings.gain_form,
-            input_span=settings.input_span or (info.input_max - info.input_min) or None,
-            output_span=settings.output_span,
+            input_span=(settings.input_span if own else None)
+            or (info.input_max - info.input_min)
+            or None,
+            output_span=settings.output_span if own else None,
             input_unit=info.input_unit,
             output_unit=info.output_unit,
         )

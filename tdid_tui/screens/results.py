@@ -19,6 +19,7 @@ from textual.widgets import Footer, Header, Static
 from textual.worker import Worker, WorkerState
 
 from engine.identification import load_all
+from engine.plant import PlantInfo
 from engine.tuning.presentation import OBJECTIVE_CHOICES, ControllerUnits
 from tdid_tui.messages import NewRunRequested
 from tdid_tui.screens.workflow import (
@@ -194,7 +195,7 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
         return self.app
 
     def compose(self) -> ComposeResult:
-        info = self.tdid.workbench.plant.info
+        info = self.plant_info
         if self.objective is None:
             self.objective = self.tdid.settings.objective
         yield Header()
@@ -228,7 +229,7 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
             self._start_uncertainty()
 
     def _model_lines(self) -> list[str]:
-        info = self.tdid.workbench.plant.info
+        info = self.plant_info
         return model_lines(
             self.outcome.analysis,
             info.input_unit,
@@ -277,8 +278,13 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
         )
 
     @property
+    def plant_info(self) -> PlantInfo:
+        """The plant the run was made on (a stored run may be another plant's)."""
+        return self.outcome.plant_info or self.tdid.workbench.plant.info
+
+    @property
     def units(self) -> ControllerUnits:
-        return self.tdid.controller_units()
+        return self.tdid.controller_units(self.plant_info)
 
     def _show_suggestions(self) -> None:
         self.query_one(SuggestionTable).show(

@@ -27,7 +27,7 @@ from engine.data import ExperimentData, read_csv, write_csv
 from engine.errors import TdidValueError
 from engine.experiments import EXPERIMENT_KINDS, Experiment, experiment_from_spec
 from engine.identification import IdentificationResult, MethodInfo, identify, load_all
-from engine.plant import Clock, Plant, SimulatedClock
+from engine.plant import Clock, Plant, PlantInfo, SimulatedClock
 from engine.runner import RunResult, SafetyLimits, run_experiment
 from engine.specs import Spec
 from engine.tuning import dead_time_ratio, suggest
@@ -154,6 +154,8 @@ class RunOutcome:
         evaluated: whether the suggestions carry their closed-loop metrics yet.
         uncertainty: the model parameters' spread (bootstrap or Jacobian), once estimated by
             :meth:`Workbench.estimate_uncertainty`.
+        plant_info: the plant the run was made on (its units and input range), when known: a
+            run from a session file may come from another plant than the console's.
     """
 
     plan: RunPlan
@@ -168,6 +170,18 @@ class RunOutcome:
     compared: bool = False
     evaluated: bool = False
     uncertainty: Uncertainty | None = None
+    plant_info: PlantInfo | None = None
+
+
+def stored_plant_info(plant_spec: str) -> PlantInfo | None:
+    """The description of the plant a stored run was made on (units, input range), built from
+    its spec without opening it; None when the spec is not one this tdid knows."""
+    from drivers.registry import plant_from_spec
+
+    try:
+        return plant_from_spec(plant_spec).info
+    except TdidValueError:
+        return None
 
 
 def methods_for_kind(kind: str) -> list[MethodInfo]:
@@ -626,6 +640,7 @@ class Workbench:
             ratio=None,
             comparisons=[],
             session_path=session.path,
+            plant_info=self.plant.info,
         )
         try:
             outcome.data = ExperimentData.from_recorded(run, experiment, run.initial_input)
@@ -715,6 +730,7 @@ class Workbench:
             comparisons=[],
             session_path=outcome.session_path,
             data=outcome.data,
+            plant_info=outcome.plant_info,
         )
         if outcome.compared:
             # The other methods are already applied (and stored): the comparison carries over.
@@ -847,6 +863,7 @@ class Workbench:
                 ratio=None,
                 comparisons=[],
                 session_path=Path(path),
+                plant_info=stored_plant_info(record.plant_spec),
             )
             try:
                 outcome.data = ExperimentData.from_recorded(run, experiment, record.initial_input)

@@ -303,3 +303,36 @@ async def test_settings_wait_for_the_end_of_a_run(tmp_path: Path) -> None:
         await pilot.press("escape")
         await settle(pilot)
         assert not isinstance(app.screen, SettingsScreen)
+
+
+async def test_a_stored_run_of_another_plant_keeps_its_own_units(tmp_path: Path) -> None:
+    """A pH-rig step opened in a console on the PT326: the model's gain is in pH/%, and the
+    PT326's transmitter span (V) is not applied to the pH rig's gains."""
+    from tdid_tui import cli
+
+    past = tmp_path / "ph.tdid"
+    args = ["run", "--plant", "ph:seed=1", "--experiment", "step:amplitude=5,start=5"]
+    assert (
+        cli.main([*args, "--duration", "120", "--dt", "0.5", "--session", str(past), "--fast"]) == 0
+    )
+    settings = ConsoleSettings(
+        tuning_metrics=False,
+        planned_defaults=False,
+        parameter_uncertainty=False,
+        gain_form="percent",
+        output_span=10.0,
+    )
+    app, _ = build_app(tmp_path, settings=settings)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        outcome = app.workbench.analyse_stored(past, 1, "two-point")
+        assert outcome.plant_info is not None and outcome.plant_info.output_unit == "pH"
+        await app.push_screen(ResultsScreen(outcome))
+        await pilot.pause()
+        summary = str(app.screen.query_one("#results-summary", Static).render())
+        assert "pH/%" in summary
+        units = app.screen.units
+        assert units.input_span == 100.0 and units.output_span is None
+        assert units.effective_gain_form == "engineering"
+        # The console's own plant still gets the spans of the settings.
+        assert app.controller_units().output_span == 10.0
