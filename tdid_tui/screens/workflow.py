@@ -1325,6 +1325,18 @@ def check_plan(
     for key in ("high", "low", "offset"):
         if key in numbers and not lowest <= numbers[key] <= highest:
             errors.setdefault(key, f"outside the input limits {lowest:g}–{highest:g}")
+    if kind in ("sine", "sweep") and "amplitude" in numbers and "offset" not in errors:
+        # offset ± amplitude must stay inside the limits, or the clipped wave is not the
+        # sinusoid the frequency-response methods assume.
+        centre = numbers.get("offset", info.operating_input)
+        swing = abs(numbers["amplitude"])
+        if centre - swing < lowest or centre + swing > highest:
+            unit = info.input_unit
+            errors.setdefault(
+                "amplitude",
+                f"swings {centre - swing:g}–{centre + swing:g} {unit};"
+                f" limits {lowest:g}–{highest:g} {unit}",
+            )
     text = spec_text(kind, values)
     if not errors:
         try:

@@ -257,3 +257,20 @@ def test_console_with_a_foreign_session_file_exits_2_with_one_line(
     assert main(["--session", str(foreign)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not a tdid session file" in err
+
+
+@pytest.mark.parametrize(
+    ("kind", "values", "safety"),
+    [
+        # The PT326 rests at 2.5 V: ±3 V reaches −0.5 V, below its 0 V floor.
+        ("sine", {"amplitude": "3", "omega": "1"}, {}),
+        # Inside the plant's range but above a 4 V input limit of the run.
+        ("sweep", {"amplitude": "2", "omegas": "1 2"}, {"input_max": "4"}),
+    ],
+)
+def test_a_sinusoid_that_would_be_clipped_is_refused(
+    kind: str, values: dict[str, str], safety: dict[str, str]
+) -> None:
+    check = check_plan("freq-fopdt", kind, values, "60", "0.02", PT326, safety)
+    assert check.plan is None
+    assert "swings" in check.errors["amplitude"]
