@@ -140,6 +140,20 @@ def collect(session: Session) -> list[ReportSection]:
     ]
 
 
+def tuning_settings_text(settings: dict[str, Any]) -> str:
+    """A recorded tuning as the operator reads it: the form it was typed in first (when
+    recorded), then the structure's parameters to four significant figures, absent ones left
+    out."""
+    written = settings.get("written")
+    cells = [
+        f"{key} = {value:.4g}" if isinstance(value, float) else f"{key} = {value}"
+        for key, value in settings.items()
+        if key != "written" and value is not None
+    ]
+    text = ", ".join(cells)
+    return f"{written} ({text})" if written else text
+
+
 def _model_line(result: dict[str, Any]) -> str:
     """The model's parameters, each with its standard deviation when one is stored: the
     bootstrap or Jacobian figure under ``uncertainty``, else the method's ``parameter_std``."""
@@ -298,7 +312,7 @@ def markdown_report(session: Session) -> str:
     if tunings:
         lines += ["## Tuning chosen", "", "| rule | settings | model | why |", "|---|---|---|---|"]
         for tuning in tunings:
-            settings = ", ".join(f"{k} = {v}" for k, v in tuning.settings.items())
+            settings = tuning_settings_text(tuning.settings)
             lines.append(
                 f"| {tuning.rule_id} | {settings} | {tuning.model_id} | {tuning.note or '-'} |"
             )
@@ -360,7 +374,7 @@ def html_report(session: Session) -> str:
             "<h2>Tuning chosen</h2><table><tr><th>rule</th><th>settings</th><th>why</th></tr>"
         )
         for tuning in tunings:
-            settings = ", ".join(f"{k} = {v}" for k, v in tuning.settings.items())
+            settings = tuning_settings_text(tuning.settings)
             body.append(
                 f"<tr><td>{html.escape(tuning.rule_id)}</td><td>{html.escape(settings)}</td>"
                 f"<td>{html.escape(tuning.note or '-')}</td></tr>"

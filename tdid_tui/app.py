@@ -126,13 +126,15 @@ class TdidApp(App[int]):
         info = current if info is None else info
         settings = self.settings
         own = info.spec == current.spec
+        plant_span = info.input_max - info.input_min
+        # A simulated model has an unlimited input: no actuator span to normalise by.
+        plant_span_known = math.isfinite(plant_span) and plant_span > 0.0
         return ControllerUnits(
             structure=settings.controller_structure,
             time_unit=settings.time_unit,
             gain_form=settings.gain_form,
             input_span=(settings.input_span if own else None)
-            or (info.input_max - info.input_min)
-            or None,
+            or (plant_span if plant_span_known else None),
             output_span=settings.output_span if own else None,
             input_unit=info.input_unit,
             output_unit=info.output_unit,

@@ -119,6 +119,15 @@ the measured output. A method that cannot use the data says why.
             if event.state == WorkerState.SUCCESS:
                 outcome = event.worker.result
                 assert isinstance(outcome, RunOutcome)
+                if outcome.analysis.result is None:
+                    # A typo in an option must not replace a good result with "No model".
+                    self.notify(
+                        f"{outcome.analysis.method}: {outcome.analysis.error}",
+                        title="No model; the result is unchanged",
+                        severity="error",
+                        timeout=8,
+                    )
+                    return
                 self._show_result(outcome)
             elif event.state == WorkerState.ERROR:
                 self.notify(str(event.worker.error), title="Not identified", severity="error")

@@ -77,8 +77,8 @@ def model_lines(
             "",
             f"[b]No model[/b]: {escape(analysis.error or '')}",
             "",
-            "The data are kept: C compares the other methods on them, and O there identifies"
-            " again with other options.",
+            "The data are kept: C compares the other methods on them; in the comparison, O"
+            " identifies again with other options.",
         ]
     from engine.tuning import dead_time_ratio
 
@@ -116,10 +116,41 @@ def model_lines(
     )
     warnings = [*result.warnings, *(uncertainty.warnings if uncertainty is not None else [])]
     if warnings:
-        lines.extend(f"[b]⚠[/b] {escape(warning)}" for warning in warnings)
+        # The sentences themselves go under the plot, at full width (results_warnings).
+        lines.append(f"[b]⚠ {len(warnings)} warning{'s' if len(warnings) > 1 else ''}[/b] below")
     else:
         lines.append("No warnings.")
     return lines
+
+
+#: Below this fit (NRMSE %) the model does not describe the record well enough to tune from
+#: without a second look: a FOPDT on a clean PT326 step fits above 90 % (tests/tui paths).
+POOR_FIT_PERCENT = 50.0
+
+
+def results_warnings(outcome: RunOutcome) -> list[str]:
+    """Every warning about the result, as sentences: the run's (aborted, tripped), a poor
+    fit, the method's and the uncertainty's."""
+    warnings: list[str] = []
+    run = outcome.run
+    if not run.completed:
+        warnings.append(
+            f"the run {run.status} ({run.reason}): the method saw a partial record, so the model"
+            " and its tuning may be far off"
+        )
+    result = outcome.analysis.result
+    if result is None:
+        return warnings
+    fit = result.fit.nrmse_percent
+    if fit < POOR_FIT_PERCENT:
+        warnings.append(
+            f"the fit is {fit:.1f} %: the model does not describe this record; do not tune"
+            " from it without checking (C compares other methods)"
+        )
+    warnings.extend(result.warnings)
+    if outcome.uncertainty is not None:
+        warnings.extend(outcome.uncertainty.warnings)
+    return warnings
 
 
 class ResultsScreen(Screen[None]):
@@ -157,7 +188,8 @@ the best PI/PID with Ms ≤ 1.4) appear when the tuning engine has judged the lo
 terminal shows more of them. A type marked ***** cannot be written in the operator's structure
 (an ideal PID with Ti < 4Td has no series form) and is shown in the rule's own form.
 
-- **↑/↓** select a suggestion, **Enter** shows all its figures and records it as chosen.
+- **↑/↓** select a suggestion, **Enter** shows all its figures; **R** there records it as the
+  tuning chosen, **I** there runs the iterative identify–tune loop from it.
 - **F** filters the suggestions by controller type (all, P, PI, PID).
 - **O** keeps the rules designed for an objective (any, setpoint, load, robust, or both), the
   best for it first.
@@ -271,11 +303,13 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
         status = "completed" if run.completed else f"{run.status} ({run.reason})"
         where = self.session_label or display_path(outcome.session_path)
         model = outcome.analysis.model_id
-        return (
-            f"Run {status}, {run.t.size} samples. Saved to [b]{where}[/b]"
+        line = (
+            f"Run {status}, {run.t.size} samples. Saved to [b]{escape(where)}[/b]"
             f" (experiment {outcome.experiment_id}"
             + (f", model {model})" if model is not None else ")")
         )
+        warnings = results_warnings(outcome)
+        return "\n".join([line, *(f"[b]⚠[/b] {escape(warning)}" for warning in warnings)])
 
     @property
     def plant_info(self) -> PlantInfo:
@@ -398,6 +432,7 @@ terminal shows more of them. A type marked ***** cannot be written in the operat
                 self.notify(str(event.worker.error), title="No uncertainty", severity="warning")
             if event.state in (WorkerState.SUCCESS, WorkerState.ERROR):
                 self.query_one("#results-summary", Static).update("\n".join(self._model_lines()))
+                self.query_one("#results-run", Static).update(self._run_line())
             return
         if event.worker is self._metrics_worker:
             if event.state == WorkerState.SUCCESS:

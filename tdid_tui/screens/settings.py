@@ -310,13 +310,24 @@ no limit beyond the plant's own.
             first = next(iter(check.errors))
             self.query_one(f"#field-{first}").focus()
             self.notify(
-                f"{first.replace('_', ' ')}: {check.errors[first]}",
+                f"{self._label(first)}: {check.errors[first]}",
                 title="Not saved",
                 severity="error",
                 timeout=4,
             )
             return
         self.dismiss(check.changes)
+
+    def _label(self, key: str) -> str:
+        """The label the operator sees beside field ``key``."""
+        info = self.info
+        if key in CHOICE_FIELDS:
+            return CHOICE_FIELDS[key][0]
+        if key in NUMBER_FIELDS:
+            return NUMBER_FIELDS[key][0].format(input=info.input_unit, output=info.output_unit)
+        if key in SAFETY_FIELDS:
+            return safety_label(key, info.input_unit, info.output_unit)
+        return key
 
     def action_cancel(self) -> None:
         self.dismiss(None)

@@ -9,6 +9,7 @@ the run and no sample is lost to the plot either.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import re
@@ -322,6 +323,11 @@ def tuning_for(
         suggestions = [s.as_dict() for s in suggest(model, structure=structure)]
     except TdidValueError:
         suggestions = []
+    ultimate = analysis.result.ultimate
+    if ultimate is not None:
+        # A relay or P test measured Ku and Pu directly: the ultimate-cycle rules use them.
+        with contextlib.suppress(TdidValueError):
+            suggestions += [s.as_dict() for s in suggest(ultimate, structure=structure)]
     return suggestions, dead_time_ratio(model)
 
 
@@ -795,13 +801,20 @@ class Workbench:
         result = outcome.analysis.result
         if outcome.evaluated or result is None:
             return outcome.suggestions
-        from engine.tuning.evaluation import suggest_with_metrics
+        from engine.tuning import rank_suggestions
+        from engine.tuning.evaluation import evaluate_suggestions, suggest_with_metrics
 
         structure = self.controller_structure
         try:
             judged = suggest_with_metrics(result.model, structure=structure)
         except TdidValueError:
             judged = []
+        if result.ultimate is not None:
+            # The ultimate-cycle rules' controllers, judged around the same identified model.
+            with contextlib.suppress(TdidValueError):
+                extra = suggest(result.ultimate, structure=structure)
+                evaluate_suggestions(result.model, extra)
+                judged = rank_suggestions([*judged, *extra])
         suggestions = [suggestion.as_dict() for suggestion in judged]
         if structure == self.controller_structure:
             # Not when the operator changed the structure meanwhile: a later call judges those.
@@ -1000,9 +1013,13 @@ class Workbench:
                 model_path = base.with_name(
                     f"{stem}-experiment{number}-{outcome.analysis.method}.json"
                 )
+                payload = result.as_dict()
+                if outcome.uncertainty is not None:
+                    payload["uncertainty"] = outcome.uncertainty.as_dict()
+                if outcome.plan.options and outcome.plan.method == result.method:
+                    payload["options"] = dict(outcome.plan.options)
                 model_path.write_text(
-                    json.dumps(result.as_dict(), indent=2, default=_json_value) + "\n",
-                    encoding="utf-8",
+                    json.dumps(payload, indent=2, default=_json_value) + "\n", encoding="utf-8"
                 )
                 written.append(model_path)
                 from engine.models import control_source
