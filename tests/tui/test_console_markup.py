@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 from console_support import build_app
+from paths_support import settle
 from textual.pilot import Pilot
 from textual.widgets import Input, Static
 
@@ -16,12 +17,6 @@ from tdid_tui.screens.setup import SetupScreen
 
 SIZE = (80, 24)
 MARKUP = "[/b]"
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    for _ in range(3):
-        await pilot.app.workers.wait_for_complete()
-        await pilot.pause()
 
 
 def text_of(pilot: Pilot[int], selector: str) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from console_support import build_app
+from paths_support import settle
 from textual.pilot import Pilot
 from textual.widgets import Input, Static
 
@@ -20,13 +21,6 @@ from tdid_tui.screens.results import ResultsScreen
 from tdid_tui.screens.setup import SetupScreen
 
 SIZE = (80, 24)
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
-    await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
 
 
 async def type_option(pilot: Pilot[int], key: str, text: str) -> None:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from console_support import build_app
+from paths_support import settle
 from textual.pilot import Pilot
 from textual.widgets import DataTable, Input, Static
 
@@ -35,12 +36,6 @@ def step_methods(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     monkeypatch.setattr(base, "METHODS", registry)
     monkeypatch.setattr(identification, "METHODS", registry)
     return list(registry)
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    for _ in range(3):
-        await pilot.app.workers.wait_for_complete()
-        await pilot.pause()
 
 
 async def to_comparison(pilot: Pilot[int]) -> CompareScreen:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from console_support import GatedClock, build_app
+from paths_support import set_method, settle
 from textual.pilot import Pilot
 from textual.widgets import Static
 
@@ -20,12 +21,6 @@ from tdid_tui.screens.run import RunScreen
 from tdid_tui.widgets.suggestion_table import SuggestionTable
 
 SIZE = (80, 24)
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    for _ in range(3):
-        await pilot.app.workers.wait_for_complete()
-        await pilot.pause()
 
 
 def text_of(pilot: Pilot[int], selector: str) -> str:
@@ -71,7 +66,6 @@ async def test_an_aborted_run_is_flagged_on_its_result(tmp_path: Path) -> None:
 
 
 async def test_a_relay_result_offers_the_ultimate_cycle_rules(tmp_path: Path) -> None:
-    from paths_support import set_method
 
     app, _ = build_app(tmp_path)
     async with app.run_test(size=SIZE) as pilot:

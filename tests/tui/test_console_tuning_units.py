@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from console_support import build_app
+from paths_support import settle
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
@@ -30,13 +31,6 @@ from tdid_tui.widgets.suggestion_table import SuggestionTable, format_number
 
 SIZE = (80, 24)
 WIDE = (120, 40)
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
-    await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
 
 
 def headers(table: SuggestionTable) -> list[str]:

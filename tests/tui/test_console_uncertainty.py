@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from console_support import build_app
-from textual.pilot import Pilot
+from paths_support import settle
 from textual.widgets import Static
 
 from engine.identification.uncertainty import method_uncertainty
@@ -20,13 +20,6 @@ from sessions.store import Session
 from tdid_tui.screens.results import ResultsScreen
 
 SIZE = (80, 24)
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
-    await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
 
 
 async def test_result_shows_and_stores_the_bootstrap_spread(tmp_path: Path) -> None:
