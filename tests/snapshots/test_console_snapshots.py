@@ -9,53 +9,14 @@ after a deliberate change of a screen, and look at the pictures before committin
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import pytest
 from console_support import GatedClock, build_app
+from snapshot_support import SIZES, SnapCompare, finish_run, press, settle, then
 from textual.pilot import Pilot
 
 from tdid_tui.screens.run import RunScreen
-
-SIZES = [pytest.param((80, 24), id="80x24"), pytest.param((120, 40), id="120x40")]
-SnapCompare = Callable[..., bool]
-
-
-async def finish_run(pilot: Pilot[int]) -> None:
-    """Start the run and wait for it, its analysis and the suggestions' metrics."""
-    await pilot.pause()
-    await pilot.press("ctrl+r")
-    for _ in range(2):  # the run's worker, then the metrics worker the results screen starts
-        await pilot.app.workers.wait_for_complete()
-        await pilot.pause()
-    # The table re-measures its columns on the refresh after the metrics arrive.
-    await pilot.pause()
-    await pilot.pause()
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    """Wait for the screen's workers (the plan, the method table's durations)."""
-    for _ in range(3):
-        await pilot.pause()
-        await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
-    await pilot.pause()
-
-
-async def press(pilot: Pilot[int], *keys: str) -> None:
-    await pilot.press(*keys)
-    await settle(pilot)
-
-
-def then(
-    *steps: Callable[[Pilot[int]], Awaitable[None]],
-) -> Callable[[Pilot[int]], Awaitable[None]]:
-    async def run(pilot: Pilot[int]) -> None:
-        for step in steps:
-            await step(pilot)
-
-    return run
 
 
 @pytest.mark.parametrize("size", SIZES)

@@ -8,28 +8,14 @@ bootstrap's fixed seed.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from console_support import build_app
+from snapshot_support import SIZES, SnapCompare, finish_run
 from textual.pilot import Pilot
 
 from tdid_tui.config import ConsoleSettings
-
-SIZES = [pytest.param((80, 24), id="80x24"), pytest.param((120, 40), id="120x40")]
-SnapCompare = Callable[..., bool]
-
-
-async def run_and_judge(pilot: Pilot[int]) -> None:
-    """Start the run; wait for it, the suggestions' metrics, then the parameters' spread."""
-    await pilot.pause()
-    await pilot.press("ctrl+r")
-    for _ in range(3):
-        await pilot.app.workers.wait_for_complete()
-        await pilot.pause()
-    await pilot.pause()
-    await pilot.pause()
 
 
 @pytest.mark.parametrize("size", SIZES)
@@ -54,7 +40,7 @@ class TestResultsInOperatorUnits:
             output_span=10.0,
         )
         app, _ = build_app(tmp_path, settings=settings)
-        assert snap_compare(app, run_before=run_and_judge, terminal_size=size)
+        assert snap_compare(app, run_before=finish_run, terminal_size=size)
 
     def test_series_suggestion(
         self, snap_compare: SnapCompare, tmp_path: Path, size: tuple[int, int]
@@ -67,7 +53,7 @@ class TestResultsInOperatorUnits:
             time_unit="min",
         )
         app, _ = build_app(tmp_path, settings=settings)
-        assert snap_compare(app, run_before=run_and_judge, press=["enter"], terminal_size=size)
+        assert snap_compare(app, run_before=finish_run, press=["enter"], terminal_size=size)
 
 
 @pytest.mark.parametrize("size", SIZES)
@@ -78,7 +64,7 @@ class TestOptionsScreen:
         app, _ = build_app(tmp_path)
 
         async def options(pilot: Pilot[int]) -> None:
-            await run_and_judge(pilot)
+            await finish_run(pilot)
             await pilot.press("c")
             await pilot.app.workers.wait_for_complete()
             await pilot.pause()

@@ -17,11 +17,12 @@ after a deliberate change of a screen, and read the SVGs before committing them.
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Awaitable, Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 from console_support import FailingPlant, GatedClock, build_app
+from snapshot_support import SIZES, SnapCompare, Step, finish_run, settle, then
 from textual.pilot import Pilot
 from textual.widgets import Input, Select
 
@@ -35,35 +36,8 @@ from tdid_tui.screens.plant import PlantScreen
 from tdid_tui.screens.run import RunScreen
 from tdid_tui.screens.setup import SetupScreen
 
-SIZES = [pytest.param((80, 24), id="80x24"), pytest.param((120, 40), id="120x40")]
-SnapCompare = Callable[..., bool]
-Step = Callable[[Pilot[int]], Awaitable[None]]
 #: Every timestamp the session writes (the browser lists when each experiment started).
 FIXED_NOW = "2026-01-05T10:15:00.000+00:00"
-
-
-async def settle(pilot: Pilot[int]) -> None:
-    """Wait for the screen's workers and the messages they post."""
-    for _ in range(3):
-        await pilot.pause()
-        await pilot.app.workers.wait_for_complete()
-    await pilot.pause()
-    await pilot.pause()
-
-
-def then(*steps: Step) -> Step:
-    async def run(pilot: Pilot[int]) -> None:
-        for step in steps:
-            await step(pilot)
-
-    return run
-
-
-async def finish_run(pilot: Pilot[int]) -> None:
-    """Ctrl+R on the settings and wait for the run and its analysis."""
-    await pilot.pause()
-    await pilot.press("ctrl+r")
-    await settle(pilot)
 
 
 def choose(method: str) -> Step:
