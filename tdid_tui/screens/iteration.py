@@ -20,8 +20,10 @@ from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Header, Static
 from textual.worker import Worker, WorkerState
 
+from engine.controller import PIDSettings
+from engine.tuning.presentation import ControllerUnits, written_settings
 from tdid_tui.widgets.signal_plot import Series, SignalPlot
-from tdid_tui.widgets.suggestion_table import format_number
+from tdid_tui.widgets.suggestion_table import format_number, tuning_headers
 
 if TYPE_CHECKING:
     from engine.tuning.iterative import IterationReport, IterationRound
@@ -38,14 +40,31 @@ def model_text(model: Any) -> str:
     )
 
 
-def round_cells(item: IterationRound) -> tuple[str, ...]:
+def controller_cells(settings: PIDSettings, units: ControllerUnits | None = None) -> str:
+    """The round's PI as the operator's controller takes it: ``1.03 / 0.532`` (gain / integral
+    in the F7 form, e.g. Kp / Ki per minute)."""
+    written = written_settings(settings, ControllerUnits() if units is None else units)
+    return f"{format_number(written[0].value, 3)} / {format_number(written[1].value, 3)}"
+
+
+def controller_text(settings: PIDSettings, units: ControllerUnits | None = None) -> str:
+    """``Kc = 1.03 V/V, Ti = 0.532 s`` in the operator's form."""
+    written = written_settings(settings, ControllerUnits() if units is None else units)
+    return ", ".join(
+        f"{p.name} = {format_number(p.value, 3)}" + (f" {p.unit}" if p.unit else "")
+        for p in written
+        if p.value is not None
+    )
+
+
+def round_cells(item: IterationRound, units: ControllerUnits | None = None) -> tuple[str, ...]:
     """One row of the rounds table."""
     found = model_text(item.identified) if item.identified is not None else "—"
     fit = "" if item.nrmse_percent is None else f"{item.nrmse_percent:.1f}"
     change = "" if item.change is None else f"{100 * item.change:.1f} %"
     return (
         str(item.index),
-        f"{format_number(item.settings.Kc, 3)} / {format_number(item.settings.Ti, 3)}",
+        controller_cells(item.settings, units),
         found,
         fit,
         change,
@@ -118,9 +137,20 @@ of that model on the test, and the largest relative change of a model parameter.
         )
         yield Footer()
 
+    @property
+    def units(self) -> ControllerUnits:
+        """The operator's controller (F7 settings); engineering units outside the console."""
+        controller_units = getattr(self.app, "controller_units", None)
+        if controller_units is None:
+            return ControllerUnits()
+        units = controller_units()
+        assert isinstance(units, ControllerUnits)
+        return units
+
     def on_mount(self) -> None:
         table = self.query_one("#iteration-table", DataTable)
-        table.add_columns("#", "Kc / Ti", "Model found", "Fit %", "Change")
+        gain, integral = tuning_headers(self.units)
+        table.add_columns("#", f"{gain} / {integral}", "Model found", "Fit %", "Change")
         self._worker = self.run_loop()
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="iteration")
@@ -138,7 +168,7 @@ of that model on the test, and the largest relative change of a model parameter.
     def on_iteration_screen_round_done(self, message: IterationScreen.RoundDone) -> None:
         item = message.item
         self.rounds.append(item)
-        self.query_one("#iteration-table", DataTable).add_row(*round_cells(item))
+        self.query_one("#iteration-table", DataTable).add_row(*round_cells(item, self.units))
         if item.data is not None:
             data = item.data
             self.query_one("#iteration-plot", SignalPlot).show(
@@ -160,8 +190,7 @@ of that model on the test, and the largest relative change of a model parameter.
             settings = report.settings
             self._status(
                 f"[b]{verdict}[/b]: {report.reason}. Last model {model_text(report.model)};"
-                f" {self.rule}: Kc = {format_number(settings.Kc, 3)},"
-                f" Ti = {format_number(settings.Ti, 3)} s. Esc goes back."
+                f" {self.rule}: {controller_text(settings, self.units)}. Esc goes back."
                 + (f" ⚠ {last.warnings[0]}" if (last := report.rounds[-1]).warnings else "")
             )
         elif event.state == WorkerState.ERROR:

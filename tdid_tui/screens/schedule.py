@@ -44,12 +44,14 @@ from textual.widgets import (
 )
 from textual.worker import Worker, WorkerState
 
+from engine.controller import PIDSettings
 from engine.errors import IdentificationError, TdidValueError, TuningError
 from engine.gain_schedule import GainSchedule, ScheduleEntry, identify_gain_schedule, local_tuning
 from engine.plant import Clock, MonotonicClock, Plant, PlantInfo
+from engine.tuning.presentation import ControllerUnits, written_settings
 from sessions import Session, SessionRecorder
 from tdid_tui.screens.workflow import MAX_SAMPLES, methods_for_kind
-from tdid_tui.widgets.suggestion_table import format_number
+from tdid_tui.widgets.suggestion_table import format_number, tuning_headers
 
 #: The form's fields: key -> label (with the unit template filled from the plant).
 FIELDS: dict[str, str] = {
@@ -225,11 +227,20 @@ def point_tuning(entry: ScheduleEntry) -> dict[str, Any] | None:
         return None
 
 
-def entry_row(entry: ScheduleEntry) -> tuple[str, ...]:
-    """One identified operating point as table cells."""
+def entry_row(entry: ScheduleEntry, units: ControllerUnits | None = None) -> tuple[str, ...]:
+    """One identified operating point as table cells, its PI in the operator's form."""
     warnings = "; ".join(entry.warnings) if entry.warnings else "–"
     tuning = point_tuning(entry)
-    integral = None if tuning is None else tuning["Ti"]
+    gain_text = integral_text = "–"
+    if tuning is not None and tuning.get("Ti") is not None:
+        written = written_settings(
+            PIDSettings(Kc=float(tuning["Kc"]), Ti=float(tuning["Ti"])),
+            ControllerUnits() if units is None else units,
+        )
+        gain_text = format_number(written[0].value, 3)
+        integral_text = format_number(written[1].value, 3)
+    elif tuning is not None:
+        gain_text = format_number(tuning["Kc"], 3)
     return (
         format_number(entry.input_level),
         format_number(entry.step, 3),
@@ -239,8 +250,8 @@ def entry_row(entry: ScheduleEntry) -> tuple[str, ...]:
         format_number(entry.d),
         format_number(entry.ratio, 3),
         f"{entry.fit_percent:.1f}",
-        "–" if tuning is None else format_number(tuning["Kc"], 3),
-        "–" if integral is None else format_number(integral, 3),
+        gain_text,
+        integral_text,
         warnings,
     )
 
@@ -484,9 +495,20 @@ chosen method identifies K, τ and d from that step.
 
     def on_mount(self) -> None:
         table = self.query_one("#schedule-table", DataTable)
-        table.add_columns(*COLUMNS)
+        table.add_columns(*COLUMNS[:-3], *tuning_headers(self.units), COLUMNS[-1])
         self._check()
         self.query_one("#field-levels", Input).focus()
+
+    @property
+    def units(self) -> ControllerUnits:
+        """The operator's controller (F7 settings) for this plant; engineering units when the
+        screen runs outside the console."""
+        controller_units = getattr(self.app, "controller_units", None)
+        if controller_units is None:
+            return ControllerUnits()
+        units = controller_units(self.plant.info)
+        assert isinstance(units, ControllerUnits)
+        return units
 
     # -- the form ------------------------------------------------------------------------------
     @property
@@ -673,7 +695,7 @@ chosen method identifies K, τ and d from that step.
             self._show_status()
 
     def _show_table(self, schedule: GainSchedule) -> None:
-        rows = [("entry", entry_row(entry)) for entry in schedule.entries]
+        rows = [("entry", entry_row(entry, self.units)) for entry in schedule.entries]
         rows += [("failure", failure_row(*failure)) for failure in schedule.failures]
         # Sorted by operating level, as the thesis's tables are.
         rows.sort(key=lambda row: (float(row[1][0]), float(row[1][1])))

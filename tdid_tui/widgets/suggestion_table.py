@@ -13,8 +13,14 @@ from textual import events
 from textual.message import Message
 from textual.widgets import DataTable
 
+from engine.controller import PIDSettings
 from engine.errors import TdidValueError
-from engine.tuning.presentation import ControllerUnits, select_for_objective, written_parameters
+from engine.tuning.presentation import (
+    ControllerUnits,
+    select_for_objective,
+    written_parameters,
+    written_settings,
+)
 
 #: Metric keys shown as columns when the tuning engine provides them, with their headers, in
 #: the order they are shown. Any other metric is shown in the suggestion's detail view.
@@ -77,6 +83,17 @@ def parameter_header(name: str, unit: str, gain_unit: str) -> str:
         # "V/V/min" or "V/V·min": only the time part is new.
         return f"{name} {unit.removeprefix(gain_unit or 'gain')}"
     return f"{name} {unit}"
+
+
+def tuning_headers(units: ControllerUnits | None = None) -> tuple[str, str]:
+    """Headers of the two tuning columns in the operator's controller form (F7 settings):
+    ``Kc``/``Ti s`` by default, ``PB %``/``Ti min`` or ``Kp``/``Ki /min``..."""
+    units = ControllerUnits() if units is None else units
+    gain, integral = written_settings(PIDSettings(Kc=1.0, Ti=1.0), units)[:2]
+    return (
+        parameter_header(gain.name, gain.unit, units.gain_unit),
+        parameter_header(integral.name, integral.unit, units.gain_unit),
+    )
 
 
 class SuggestionTable(DataTable[str]):

@@ -330,3 +330,15 @@ async def test_a_stored_run_of_another_plant_keeps_its_own_units(tmp_path: Path)
         assert units.effective_gain_form == "engineering"
         # The console's own plant still gets the spans of the settings.
         assert app.controller_units().output_span == 10.0
+
+
+def test_the_gain_schedule_columns_follow_the_operators_form() -> None:
+    from tdid_tui.widgets.suggestion_table import tuning_headers
+
+    assert tuning_headers() == ("Kc", "Ti s")
+    assert tuning_headers(ControllerUnits(structure="parallel", time_unit="min")) == (
+        "Kp",
+        "Ki /min",
+    )
+    band = ControllerUnits(gain_form="band", time_unit="min", input_span=100.0, output_span=14.0)
+    assert tuning_headers(band) == ("PB %", "Ti min")

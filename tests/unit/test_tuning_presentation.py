@@ -203,3 +203,17 @@ def test_setpoint_weights_are_written_when_they_matter() -> None:
     assert kappa["settings"]["b"] != 1.0
     plain = by_name(written_parameters(zn_pid(), ControllerUnits()))
     assert "b" not in plain and "c" not in plain
+
+
+def test_an_ideal_pi_written_for_a_parallel_controller_in_minutes() -> None:
+    """Kc = 2, Ti = 30 s: Kp = 2 and Ki = Kc/Ti = 0.0667 /s = 4 /min (exact arithmetic)."""
+    from engine.tuning.presentation import written_settings
+
+    written = written_settings(
+        PIDSettings(Kc=2.0, Ti=30.0), ControllerUnits(structure="parallel", time_unit="min")
+    )
+    values = by_name(written)
+    assert values["Kp"] == pytest.approx(2.0, rel=1e-12)
+    assert values["Ki"] == pytest.approx(4.0, rel=1e-12)
+    assert values["Kd"] is None
+
