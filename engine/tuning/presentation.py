@@ -33,6 +33,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from engine.controller import PIDSettings
 from engine.errors import TuningError
 
 #: Controller structures the operator may use (``engine.tuning.structures``).
@@ -293,3 +294,16 @@ def select_for_objective(
             measured(s),
         ),
     )
+
+
+def written_settings(settings: PIDSettings, units: ControllerUnits) -> list[WrittenParameter]:
+    """An ideal-form controller (e.g. a gain schedule's local SIMC PI) written for the
+    operator's controller: converted to its structure where that exists (else kept ideal),
+    then :func:`written_parameters`."""
+    from engine.tuning.structures import convert, settings_dict
+
+    try:
+        native = convert(settings, units.structure, exact_filter=False)
+    except TuningError:
+        native = settings
+    return written_parameters({"settings": settings_dict(native)}, units)
