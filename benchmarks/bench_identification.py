@@ -45,7 +45,7 @@ import math
 import statistics
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -576,11 +576,10 @@ def print_crb(crb_rows: dict[Any, Any]) -> None:
         )
 
 
-def timing(methods: dict[str, MethodInfo], repeats: int) -> list[tuple[str, str, float, float]]:
-    """(method, experiment, median ms, target ms) on 10 000 samples of its experiment."""
-    results = []
+def long_records(methods: dict[str, MethodInfo]) -> Iterator[tuple[str, str, ExperimentData]]:
+    """(method, experiment kind, record): 10 000 samples of each method's own experiment, with
+    1 % noise, on a plant of the method's own structure (so a fit is not degenerate)."""
     for method_id, info in methods.items():
-        # each method on a plant of its own structure, so a fit is not degenerate
         plant = {"ipdt": PLANTS[4], "sopdt": PLANTS[2], "sopdt-zeta": PLANTS[2]}.get(
             info.model, PLANTS[0]
         )
@@ -596,7 +595,13 @@ def timing(methods: dict[str, MethodInfo], repeats: int) -> list[tuple[str, str,
         h = duration / 9999.0
         case = PlantCase(plant.name, plant.spec, plant.model, plant.operating_input, h)
         # open-loop inputs are computed directly; closed loops run through the runner
-        data = _fast_data(case, spec, duration, 0.01 * abs(case.gain))
+        yield method_id, kind, _fast_data(case, spec, duration, 0.01 * abs(case.gain))
+
+
+def timing(methods: dict[str, MethodInfo], repeats: int) -> list[tuple[str, str, float, float]]:
+    """(method, experiment, median ms, target ms) on 10 000 samples of its experiment."""
+    results = []
+    for method_id, kind, data in long_records(methods):
         target = 1000.0 if method_id.startswith("pem-") else 50.0
         times = []
         for _ in range(repeats if not method_id.startswith("pem-") else max(3, repeats // 2)):

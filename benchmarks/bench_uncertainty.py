@@ -18,14 +18,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see benchmarks/__main__.py
 import argparse
 import time
 
-from benchmarks.bench_identification import (
-    PLANTS,
-    RELAY_VARIANTS,
-    PlantCase,
-    _fast_data,
-    experiment_spec,
-    method_kinds,
-)
+from benchmarks.bench_identification import long_records
 from engine.errors import TdidValueError
 from engine.identification import load_all
 from engine.identification.base import identify
@@ -72,22 +65,7 @@ def main(argv: list[str] | None = None) -> None:
         f"{'L':>4}{'τ σ %':>8}{'d σ %':>8}{'s':>7}  ok"
     )
     print(header)
-    for method_id, info in methods.items():
-        plant = {"ipdt": PLANTS[4], "sopdt": PLANTS[2], "sopdt-zeta": PLANTS[2]}.get(
-            info.model, PLANTS[0]
-        )
-        kinds = method_kinds(info)
-        if not kinds:
-            continue
-        kind = kinds[0]
-        variant = RELAY_VARIANTS.get(method_id, "") if kind == "relay" else ""
-        made = experiment_spec(kind, plant, variant)
-        if made is None:
-            continue
-        spec, duration = made
-        h = duration / 9999.0
-        case = PlantCase(plant.name, plant.spec, plant.model, plant.operating_input, h)
-        data = _fast_data(case, spec, duration, 0.01 * abs(case.gain))
+    for method_id, kind, data in long_records(methods):
         try:
             result = identify(method_id, data)
         except TdidValueError as error:
