@@ -23,7 +23,12 @@ from textual.worker import Worker, WorkerState
 from engine.controller import PIDSettings
 from engine.tuning.presentation import ControllerUnits, written_settings
 from tdid_tui.widgets.signal_plot import Series, SignalPlot
-from tdid_tui.widgets.suggestion_table import format_number, tuning_headers
+from tdid_tui.widgets.suggestion_table import (
+    format_number,
+    operator_units,
+    parameters_text,
+    tuning_headers,
+)
 
 if TYPE_CHECKING:
     from engine.tuning.iterative import IterationReport, IterationRound
@@ -50,11 +55,7 @@ def controller_cells(settings: PIDSettings, units: ControllerUnits | None = None
 def controller_text(settings: PIDSettings, units: ControllerUnits | None = None) -> str:
     """``Kc = 1.03 V/V, Ti = 0.532 s`` in the operator's form."""
     written = written_settings(settings, ControllerUnits() if units is None else units)
-    return ", ".join(
-        f"{p.name} = {format_number(p.value, 3)}" + (f" {p.unit}" if p.unit else "")
-        for p in written
-        if p.value is not None
-    )
+    return parameters_text(written, ", ", digits=3)
 
 
 def round_cells(item: IterationRound, units: ControllerUnits | None = None) -> tuple[str, ...]:
@@ -140,12 +141,7 @@ of that model on the test, and the largest relative change of a model parameter.
     @property
     def units(self) -> ControllerUnits:
         """The operator's controller (F7 settings); engineering units outside the console."""
-        controller_units = getattr(self.app, "controller_units", None)
-        if controller_units is None:
-            return ControllerUnits()
-        units = controller_units()
-        assert isinstance(units, ControllerUnits)
-        return units
+        return operator_units(self.app)
 
     def on_mount(self) -> None:
         table = self.query_one("#iteration-table", DataTable)

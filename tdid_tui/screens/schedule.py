@@ -51,7 +51,7 @@ from engine.plant import Clock, MonotonicClock, Plant, PlantInfo
 from engine.tuning.presentation import ControllerUnits, written_settings
 from sessions import Session, SessionRecorder
 from tdid_tui.screens.workflow import MAX_SAMPLES, methods_for_kind
-from tdid_tui.widgets.suggestion_table import format_number, tuning_headers
+from tdid_tui.widgets.suggestion_table import format_number, operator_units, tuning_headers
 
 #: The form's fields: key -> label (with the unit template filled from the plant).
 FIELDS: dict[str, str] = {
@@ -503,12 +503,7 @@ chosen method identifies K, τ and d from that step.
     def units(self) -> ControllerUnits:
         """The operator's controller (F7 settings) for this plant; engineering units when the
         screen runs outside the console."""
-        controller_units = getattr(self.app, "controller_units", None)
-        if controller_units is None:
-            return ControllerUnits()
-        units = controller_units(self.plant.info)
-        assert isinstance(units, ControllerUnits)
-        return units
+        return operator_units(self.app, self.plant.info)
 
     # -- the form ------------------------------------------------------------------------------
     @property

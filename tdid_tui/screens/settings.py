@@ -22,7 +22,7 @@ from textual.widgets import Footer, Header, Input, Label, Select, Static
 from engine.plant import PlantInfo
 from engine.tuning.presentation import OBJECTIVE_CHOICES, STRUCTURE_CHOICES
 from tdid_tui.config import ConsoleSettings
-from tdid_tui.screens.workflow import SAFETY_FIELDS, check_safety, safety_label
+from tdid_tui.screens.workflow import SAFETY_FIELDS, check_safety, safety_label, step_limit_error
 
 #: Choice fields: key -> (label, options as (shown text, stored value)).
 CHOICE_FIELDS: dict[str, tuple[str, tuple[tuple[str, Any], ...]]] = {
@@ -117,12 +117,9 @@ def check_settings(
             if value == 0.0:
                 errors[key] = "a step of zero moves nothing"
                 continue
-            target = info.operating_input + value
-            if not info.input_min <= target <= info.input_max:
-                errors[key] = (
-                    f"goes to {target:g} {info.input_unit}; limits"
-                    f" {info.input_min:g}–{info.input_max:g} {info.input_unit}"
-                )
+            step_error = step_limit_error(info, value, info.input_min, info.input_max)
+            if step_error is not None:
+                errors[key] = step_error
                 continue
         elif key == "step_start":
             if value < 0.0:

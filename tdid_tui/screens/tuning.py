@@ -17,7 +17,7 @@ from textual.widgets import Footer, Static
 from engine.errors import TdidValueError
 from engine.tuning.presentation import ControllerUnits, controller_action, written_parameters
 from tdid_tui.widgets.signal_plot import Series, SignalPlot
-from tdid_tui.widgets.suggestion_table import format_number, format_range
+from tdid_tui.widgets.suggestion_table import format_number, format_range, parameters_text
 
 if TYPE_CHECKING:
     from engine.tuning.evaluation import StepResponses
@@ -33,13 +33,7 @@ def written_text(suggestion: Mapping[str, Any], units: ControllerUnits) -> str:
             f"{key} = {format_number(suggestion.get(key))}{'' if key == 'Kc' else ' s'}"
             for key in ("Kc", "Ti", "Td")
         )
-    cells = []
-    for parameter in parameters:
-        if parameter.value is None:
-            continue
-        unit = f" {parameter.unit}" if parameter.unit else ""
-        cells.append(f"{parameter.name} = {format_number(parameter.value)}{unit}")
-    return "   ".join(cells)
+    return parameters_text(parameters)
 
 
 def suggestion_lines(

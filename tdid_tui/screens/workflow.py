@@ -1264,6 +1264,16 @@ def check_safety(
     )
 
 
+def step_limit_error(info: Any, step: float, lowest: float, highest: float) -> str | None:
+    """Why a step of ``step`` from the plant's input at rest leaves [lowest, highest] (input
+    units), or None when it stays inside."""
+    target = info.operating_input + step
+    if lowest <= target <= highest:
+        return None
+    unit = info.input_unit
+    return f"goes to {target:g} {unit}; limits {lowest:g}–{highest:g} {unit}"
+
+
 def check_plan(
     method: str,
     kind: str,
@@ -1333,12 +1343,9 @@ def check_plan(
     lowest = info.input_min if safety.input_min is None else safety.input_min
     highest = info.input_max if safety.input_max is None else safety.input_max
     if "amplitude" in numbers and kind in ("step", "pulse"):
-        target = info.operating_input + numbers["amplitude"]
-        if not lowest <= target <= highest:
-            unit = info.input_unit
-            errors.setdefault(
-                "amplitude", f"goes to {target:g} {unit}; limits {lowest:g}–{highest:g} {unit}"
-            )
+        step_error = step_limit_error(info, numbers["amplitude"], lowest, highest)
+        if step_error is not None:
+            errors.setdefault("amplitude", step_error)
     for key in ("high", "low", "offset"):
         if key in numbers and not lowest <= numbers[key] <= highest:
             errors.setdefault(key, f"outside the input limits {lowest:g}–{highest:g}")

@@ -15,8 +15,10 @@ from textual.widgets import DataTable
 
 from engine.controller import PIDSettings
 from engine.errors import TdidValueError
+from engine.plant import PlantInfo
 from engine.tuning.presentation import (
     ControllerUnits,
+    WrittenParameter,
     select_for_objective,
     written_parameters,
     written_settings,
@@ -83,6 +85,29 @@ def parameter_header(name: str, unit: str, gain_unit: str) -> str:
         # "V/V/min" or "V/V·min": only the time part is new.
         return f"{name} {unit.removeprefix(gain_unit or 'gain')}"
     return f"{name} {unit}"
+
+
+def parameters_text(
+    parameters: Sequence[WrittenParameter], separator: str = "   ", digits: int = 4
+) -> str:
+    """Written controller parameters as text, ``Kc = 1.9 V/V   Ti = 0.89 s`` (absent ones
+    left out)."""
+    return separator.join(
+        f"{p.name} = {format_number(p.value, digits)}" + (f" {p.unit}" if p.unit else "")
+        for p in parameters
+        if p.value is not None
+    )
+
+
+def operator_units(app: Any, info: PlantInfo | None = None) -> ControllerUnits:
+    """The operator's controller (F7 settings) for ``info`` (default: the console's plant);
+    engineering units when the screen runs outside the console."""
+    controller_units = getattr(app, "controller_units", None)
+    if controller_units is None:
+        return ControllerUnits()
+    units = controller_units(info)
+    assert isinstance(units, ControllerUnits)
+    return units
 
 
 def tuning_headers(units: ControllerUnits | None = None) -> tuple[str, str]:
