@@ -283,6 +283,18 @@ def objective_score(rule: RuleInfo, objective: Objective) -> int:
     return score
 
 
+def objective_metric(goal: Objective) -> str | None:
+    """The measured figure an objective cares about, smaller is better: ``Ms`` for robust,
+    ``IAE_setpoint`` for servo, ``IAE_load`` for regulator or aggressive; None for none."""
+    if goal.style == "robust":
+        return "Ms"
+    if goal.target == "servo":
+        return "IAE_setpoint"
+    if goal.target == "regulator" or goal.style == "aggressive":
+        return "IAE_load"
+    return None
+
+
 def rank_suggestions(
     suggestions: Sequence[Suggestion], objective: str | Objective | None = None
 ) -> list[Suggestion]:
@@ -294,18 +306,11 @@ def rank_suggestions(
     Without metrics the registry order is kept (stable sort).
     """
     goal = parse_objective(objective)
+    key = objective_metric(goal)
 
     def measured(s: Suggestion) -> float:
         metrics = s.metrics
-        if not metrics:
-            return 0.0
-        if goal.style == "robust":
-            key = "Ms"
-        elif goal.target == "servo":
-            key = "IAE_setpoint"
-        elif goal.target == "regulator" or goal.style == "aggressive":
-            key = "IAE_load"
-        else:
+        if not metrics or key is None:
             return 0.0
         value = metrics.get(key)
         return float(value) if value is not None and math.isfinite(value) else math.inf

@@ -268,22 +268,19 @@ def select_for_objective(
     Raises:
         TuningError: ``objective`` has an unknown word (:func:`engine.tuning.parse_objective`).
     """
-    from engine.tuning import parse_objective
+    from engine.tuning import objective_metric, parse_objective
 
     if objective is None:
         return list(suggestions)
     goal = parse_objective(objective)
     kept = [s for s in suggestions if _objective_fits(s, goal.target, goal.style)]
+    key = objective_metric(goal)
 
     def measured(s: Mapping[str, Any]) -> float:
         metrics = s.get("metrics") or {}
-        if goal.style == "robust":
-            key = "Ms"
-        elif goal.target == "servo":
-            key = "IAE_setpoint"
-        else:
-            key = "IAE_load"
-        value = _finite_or_none(metrics.get(key)) if metrics else 0.0
+        if not metrics or key is None:
+            return 0.0
+        value = _finite_or_none(metrics.get(key))
         return math.inf if value is None else value
 
     return sorted(
