@@ -4,13 +4,14 @@
 Issue 14 target: ``tdid tune`` under 0.5 s cold. Each figure is the median of N fresh
 ``python -m tdid_tui.cli`` processes (wall time, so it includes the interpreter's own start).
 The split runs in one fresh process: the imports ``tdid tune`` needs (the parser, the rule
-registry, the metrics and the scipy.signal and scipy.optimize they import when first called),
+registry, the metrics and the scipy.optimize they import when first called),
 then the suggestions with their metrics for one FOPDT (63 rules, each closed loop simulated and
 its margins computed), as the JSON needs them and as the table does (without the Ms <= 2.0
 optimum it does not show). An ultimate point has no loop to simulate and imports no scipy.
 The floors are what any ``tdid tune`` that computes these figures pays before its own first
-line: the interpreter, numpy, and scipy.signal (``lfilter`` for the loop responses, which
-imports scipy.optimize, scipy.integrate and scipy.stats with it).
+line: the interpreter, numpy, and scipy.optimize (the optimum's SLSQP and the margins' roots;
+it brings scipy.linalg, whose LAPACK filters the loops). scipy.signal, which ``tdid tune``
+imported until its loops were filtered by LAPACK, is shown for comparison.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from tdid_tui import cli
 parser = cli.build_parser("tune")
 from engine.tuning.evaluation import tuning_report_with_metrics
 from tdid_tui.commands.tuning import tuning_input_from_spec
-import scipy.optimize, scipy.signal  # the metrics import them on their first call
+import scipy.optimize  # the metrics import it on their first call
 imported = time.perf_counter()
 tuning_report_with_metrics(tuning_input_from_spec({MODEL!r}), second_optimum=SECOND)
 computed = time.perf_counter()
@@ -63,7 +64,7 @@ def cold_command(arguments: list[str], repeats: int) -> list[float]:
     return times
 
 
-FLOOR_IMPORTS = "import numpy, scipy.signal, scipy.optimize, scipy.integrate"
+FLOOR_IMPORTS = "import numpy, scipy.optimize"
 
 
 def cold_code(code: str, repeats: int) -> list[float]:
@@ -120,12 +121,12 @@ def main(argv: list[str] | None = None) -> None:
             f"suggestions with metrics {computed:.3f} s"
         )
     # The floor of any tune that computes its metrics: the interpreter and the libraries they
-    # need (numpy, scipy.optimize for the optimum, scipy.signal for the loop responses).
+    # need (numpy, scipy.optimize for the optimum and the margins); scipy.signal for comparison.
     for label, code in (
         ("python", "pass"),
         ("python + numpy", "import numpy"),
-        ("python + numpy + scipy.signal", "import numpy, scipy.signal"),
-        ("python + numpy + scipy.signal/optimize/integrate", FLOOR_IMPORTS),
+        ("python + numpy + scipy.optimize", FLOOR_IMPORTS),
+        ("python + numpy + scipy.signal (not imported)", "import numpy, scipy.signal"),
     ):
         times = cold_code(code, repeats)
         print(f"floor: {label:<49} median {statistics.median(times):.3f} s")

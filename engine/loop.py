@@ -41,6 +41,40 @@ FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
 
+def recursive_filter(
+    numerator: FloatArray, denominator: FloatArray, values: FloatArray
+) -> FloatArray:
+    """``scipy.signal.lfilter(numerator, denominator, values)`` from rest, for 1-D ``values``.
+
+    The output y of the filter B/A is the solution of T_A·y = B·x, T_A the lower-triangular
+    banded Toeplitz matrix of A's coefficients, solved by LAPACK's triangular band solver
+    (``dtbtrs``, scipy.linalg.lapack): the same forward recursion, agreeing with ``lfilter`` to
+    rounding (< 1e-13 relative on the tuning loops). Why not ``lfilter``: importing
+    scipy.signal costs ~0.6 s of a cold ``tdid tune`` that needs nothing else from it, while
+    scipy.linalg is imported anyway by the scipy.optimize the tuning metrics use. Only the
+    non-zero coefficients of A are written into the band (a loop's P is sparse: its delay
+    leaves a run of zeros), so it costs about what ``lfilter`` does.
+    """
+    from scipy.linalg import lapack
+
+    x = np.asarray(values, dtype=float)
+    a = np.trim_zeros(np.asarray(denominator, dtype=float), "b")
+    if a.size == 0 or a[0] == 0.0:
+        raise ValueError("the filter's leading denominator coefficient must be non-zero")
+    count = x.size
+    if count == 0:
+        return np.zeros(0)
+    forced = np.convolve(np.asarray(numerator, dtype=float), x)[:count] / a[0]
+    a = a / a[0]
+    band = np.zeros((a.size, count), order="F")
+    nonzero = np.flatnonzero(a)
+    band[nonzero, :] = a[nonzero, None]
+    solution, info = lapack.dtbtrs(band, forced, uplo="L", overwrite_b=1)
+    if info != 0:
+        raise ValueError(f"LAPACK dtbtrs failed (info {info})")
+    return np.asarray(solution, dtype=float).reshape(count)
+
+
 def padd(first: FloatArray, second: FloatArray) -> FloatArray:
     """Sum of two polynomials in q given as ascending coefficient arrays."""
     size = max(first.size, second.size)
@@ -97,17 +131,13 @@ class SampledLoop:
         return np.convolve(self.forcing, self.load_filter)
 
     def response(self, numerator: FloatArray, samples: int) -> FloatArray:
-        """Unit-step response of numerator/P over ``samples`` samples (one ``lfilter`` call)."""
-        from scipy import signal
-
-        return np.asarray(signal.lfilter(numerator, self.characteristic, np.ones(samples)))
+        """Unit-step response of numerator/P over ``samples`` samples (one recursive filter)."""
+        return recursive_filter(numerator, self.characteristic, np.ones(samples))
 
     def controller_output(self, r: FloatArray, y: FloatArray) -> FloatArray:
         """u = (Nr·r − Ny·y)/Dc: the controller's output for given r and y sequences."""
-        from scipy import signal
-
         poly = self.controller
-        return np.asarray(signal.lfilter(poly.nr, poly.dc, r) - signal.lfilter(poly.ny, poly.dc, y))
+        return recursive_filter(poly.nr, poly.dc, r) - recursive_filter(poly.ny, poly.dc, y)
 
 
 # --------------------------------------------------------------------------------------------
@@ -255,20 +285,18 @@ def closed_loop_step(
 ) -> tuple[FloatArray, FloatArray]:
     """Unit setpoint-step response (z, Δu) of :func:`discrete_loop`, from rest, step at sample 0.
 
-    One ``lfilter`` call on y/r = B·Nr/P and u/r = A·Nr/P. Identical to
+    One recursive filter each on y/r = B·Nr/P and u/r = A·Nr/P. Identical to
     :func:`simulate_closed_loop` while the controller output stays inside its limits. With
     ``with_input=False`` the returned Δu is empty (saves one filter in the optimisers).
     """
-    from scipy import signal
-
     loop = discrete_loop(model, settings, sample_period)
     step = np.ones(samples)
-    z = signal.lfilter(loop.y_from_r, loop.characteristic, step)
+    z = recursive_filter(loop.y_from_r, loop.characteristic, step)
     if not with_input:
-        return np.asarray(z, dtype=float), np.zeros(0)
+        return z, np.zeros(0)
     a_plant = zoh_plant(model, sample_period)[1]
-    du = signal.lfilter(np.convolve(loop.controller.nr, a_plant), loop.characteristic, step)
-    return np.asarray(z, dtype=float), np.asarray(du, dtype=float)
+    du = recursive_filter(np.convolve(loop.controller.nr, a_plant), loop.characteristic, step)
+    return z, du
 
 
 def simulate_closed_loop(
@@ -336,15 +364,27 @@ class _RationalSteps:
 def _state_space(
     num: FloatArray, den: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-    from scipy import signal
+    """(A, B, C, D) of num/den in controller canonical form, the realisation
+    ``scipy.signal.tf2ss`` returns: A = scipy.linalg.companion(den) (first row −den[1:]/den[0],
+    ones below the diagonal), B = e1, C = num[1:] − num[0]·den[1:], D = num[0] with num padded to
+    den's length, both divided by den[0]. Built here so that the tuning loop needs no
+    scipy.signal (see :func:`recursive_filter`)."""
+    from scipy import linalg
 
-    a_mat, b_mat, c_mat, d_mat = signal.tf2ss(num, den)
-    return (
-        np.asarray(a_mat, dtype=float),
-        np.asarray(b_mat, dtype=float)[:, 0],
-        np.asarray(c_mat, dtype=float)[0],
-        float(np.asarray(d_mat)[0, 0]),
-    )
+    denominator = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    numerator = np.trim_zeros(np.asarray(num, dtype=float), "f")
+    if denominator.size == 0 or numerator.size > denominator.size:
+        raise ValueError("the rational part must be proper with a non-zero denominator")
+    numerator = np.concatenate((np.zeros(denominator.size - numerator.size), numerator))
+    numerator, denominator = numerator / denominator[0], denominator / denominator[0]
+    order = denominator.size - 1
+    if order == 0:
+        return np.zeros((1, 1)), np.zeros(1), np.zeros(1), float(numerator[0])
+    a_mat = np.asarray(linalg.companion(denominator), dtype=float)
+    b_vec = np.zeros(order)
+    b_vec[0] = 1.0
+    c_vec = numerator[1:] - numerator[0] * denominator[1:]
+    return a_mat, b_vec, c_vec, float(numerator[0])
 
 
 def _step_samples(

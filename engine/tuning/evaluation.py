@@ -138,8 +138,6 @@ class ModelErrorCorner:
 
 def _iae_and_ms(model: DelayedModel, settings: PIDSettings, grid: LoopGrid) -> tuple[float, float]:
     """(load IAE, Ms) with one stability check; (inf, inf) when unstable, IAE inf on offset."""
-    from scipy import integrate
-
     loop = sampled_loop(model, settings, grid.sample_period)
     if not loop_stable(loop.characteristic):
         return math.inf, math.inf
@@ -149,7 +147,7 @@ def _iae_and_ms(model: DelayedModel, settings: PIDSettings, grid: LoopGrid) -> t
     if finals[1] != 0.0:
         return math.inf, ms
     responses = step_responses(loop, grid.samples, finals, responses=("load",))
-    return float(integrate.trapezoid(np.abs(responses.y_load), responses.t)), ms
+    return float(np.trapezoid(np.abs(responses.y_load), responses.t)), ms
 
 
 def model_error_sensitivity(

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from engine.controller import PIDSettings
 from engine.errors import TuningError
-from engine.loop import SampledLoop, continuous_loop, loop_stable
+from engine.loop import SampledLoop, continuous_loop, loop_stable, recursive_filter
 from engine.models import DelayedModel, steady_state_gain
 
 # scipy is imported inside the functions that use it (see engine.loop).
@@ -201,9 +201,8 @@ def step_responses(
 ) -> StepResponses:
     """Simulate the wanted unit-step responses, extending the horizon until they settle.
 
-    One IIR ``lfilter`` call gives w = (B/P)·step (see :class:`SampledLoop`); the horizon is
-    doubled by continuing that filter from its final state (``zi``), so an extension costs only
-    the new samples.
+    One recursive filter gives w = (B/P)·step (see :class:`SampledLoop`); a longer horizon
+    filters the longer step again from rest (the doublings cost at most as much as the last).
 
     Args:
         loop: the sampled loop.
@@ -211,18 +210,9 @@ def step_responses(
         finals: steady-state outputs (setpoint, load) from :func:`final_values`.
         responses: which of ``setpoint`` and ``load`` to report.
     """
-    from scipy import signal
-
-    b, p = loop.forcing, loop.characteristic
-    state = np.zeros(max(b.size, p.size) - 1)
-    pieces: list[FloatArray] = []
-    count, target = 0, samples
+    count = samples
     while True:
-        part, state = signal.lfilter(b, p, np.ones(target - count), zi=state)
-        pieces.append(np.asarray(part))
-        count = target
-        w = np.concatenate(pieces)
-        pieces = [w]
+        w = recursive_filter(loop.forcing, loop.characteristic, np.ones(count))
         settled = True
         if "setpoint" in responses:
             y_r = _fir(loop.setpoint_filter, w)
@@ -233,7 +223,7 @@ def step_responses(
             settled &= _tail_settled(y_l, finals[1], peak)
         if settled or count >= samples * MAX_HORIZON_FACTOR:
             break
-        target = 2 * count
+        count *= 2
     empty = np.zeros(0)
     ones, zeros = np.ones(count), np.zeros(count)
     if "setpoint" in responses:
@@ -276,13 +266,11 @@ def settling_time(t: FloatArray, values: FloatArray, final: float, band: float) 
 
 
 def _error_integrals(t: FloatArray, error: FloatArray) -> dict[str, float]:
-    from scipy import integrate
-
     absolute = np.abs(error)
     return {
-        "IAE": float(integrate.trapezoid(absolute, t)),
-        "ISE": float(integrate.trapezoid(error * error, t)),
-        "ITAE": float(integrate.trapezoid(t * absolute, t)),
+        "IAE": float(np.trapezoid(absolute, t)),
+        "ISE": float(np.trapezoid(error * error, t)),
+        "ITAE": float(np.trapezoid(t * absolute, t)),
     }
 
 
@@ -356,7 +344,7 @@ def load_iae(
 ) -> float:
     """IAE of the output after a unit load step at the plant input (inf if unstable or offset).
 
-    The cheap form of :func:`time_domain_metrics` used by the optimiser: one ``lfilter`` call on
+    The cheap form of :func:`time_domain_metrics` used by the optimiser: one recursive filter on
     the same grid, so its values equal ``metrics["IAE_load"]``.
 
     Args:
@@ -366,8 +354,6 @@ def load_iae(
         fixed_samples: simulate exactly this many samples, without extending the horizon: the
             IAE is then a smooth function of the settings, as a gradient-based optimiser needs.
     """
-    from scipy import integrate, signal
-
     grid = grid or loop_grid(model)
     loop = sampled_loop(model, settings, grid.sample_period)
     if not loop_stable(loop.characteristic):
@@ -376,11 +362,11 @@ def load_iae(
     if finals[1] != 0.0:
         return math.inf
     if fixed_samples is not None:
-        w = signal.lfilter(loop.forcing, loop.characteristic, np.ones(fixed_samples))
-        y = _fir(loop.load_filter, np.asarray(w))
-        return float(integrate.trapezoid(np.abs(y), dx=loop.h))
+        w = recursive_filter(loop.forcing, loop.characteristic, np.ones(fixed_samples))
+        y = _fir(loop.load_filter, w)
+        return float(np.trapezoid(np.abs(y), dx=loop.h))
     responses = step_responses(loop, grid.samples, finals, responses=("load",))
-    return float(integrate.trapezoid(np.abs(responses.y_load), responses.t))
+    return float(np.trapezoid(np.abs(responses.y_load), responses.t))
 
 
 def settled_samples(model: DelayedModel, settings: PIDSettings) -> int:
@@ -394,7 +380,7 @@ def settled_samples(model: DelayedModel, settings: PIDSettings) -> int:
 
 
 #: Loops × characteristic length below which the batched recursion hands its unsettled loops
-#: to one ``lfilter`` each: a batch step costs ~7 µs whatever its width, an ``lfilter`` ~1.4 ns
+#: to one recursive filter each: a batch step costs ~7 µs whatever its width, a filter ~1.4 ns
 #: per sample and coefficient.
 BATCH_MIN_WORK = 3000
 
@@ -408,12 +394,10 @@ def batch_load_iae(
     computed together: every loop's w = (B/P)·step obeys w[k] = Σ B[≤k] − Σ_{i≥1} P_i w[k−i],
     and P is sparse (a few terms from A·Dc, a few from the delayed B·Ny), so one Python loop
     over the samples advances all loops at once with a short gather per sample, instead of one
-    dense ``lfilter`` per loop whose length is the whole-sample delay. y_load = Dc·w; the horizon
-    is extended (doubled, up to 16 times) for the loops that have not settled, as in
+    dense recursive filter per loop whose length is the whole-sample delay. y_load = Dc·w; the
+    horizon is extended (doubled, up to 16 times) for the loops that have not settled, as in
     :func:`step_responses`.
     """
-    from scipy import integrate
-
     count_loops = len(loops)
     iae = np.full(count_loops, math.inf)
     stable = np.zeros(count_loops, dtype=bool)
@@ -471,7 +455,7 @@ def batch_load_iae(
         done = tail <= SETTLED_TOLERANCE * np.maximum(peak, 1e-300)
         if count >= grid.samples * MAX_HORIZON_FACTOR:
             done[:] = True
-        values = integrate.trapezoid(np.abs(response), dx=h, axis=0)
+        values = np.trapezoid(np.abs(response), dx=h, axis=0)
         for finished in np.nonzero(done)[0]:
             iae[members[int(active[finished])]] = float(values[finished])
         keep = np.nonzero(~done)[0]
@@ -482,8 +466,8 @@ def batch_load_iae(
         target = int(2 * count)
         history = np.concatenate((history[:, keep], np.zeros((target - count, keep.size))))
     for slow in keep:
-        # the few slow loops left: one lfilter each extends the horizon cheaply
+        # the few slow loops left: one recursive filter each extends the horizon cheaply
         loop = sampled[int(active[slow])]
         responses = step_responses(loop, grid.samples, (1.0, 0.0), ("load",))
-        iae[members[int(active[slow])]] = float(integrate.trapezoid(np.abs(responses.y_load), dx=h))
+        iae[members[int(active[slow])]] = float(np.trapezoid(np.abs(responses.y_load), dx=h))
     return iae, stable

@@ -27,6 +27,13 @@ BUDGETS: dict[str, tuple[list[str], tuple[str, ...]]] = {
         ["tune", "--model", "ultimate:Ku=3.3,Pu=1.5", "--json"],
         (*NEVER, "scipy", "drivers", "sessions", "engine.planning", "tdid_tui.commands.emulate"),
     ),
+    # a model's loops are filtered by scipy.linalg's LAPACK and integrated by numpy: of scipy
+    # only scipy.optimize (the optimum, the margins' roots) and what it brings, not
+    # scipy.signal (~0.6 s, with the scipy.stats and scipy.integrate it imports)
+    "tune fopdt": (
+        ["tune", "--model", "fopdt:K=1,tau=1,d=0.3", "--json"],
+        (*NEVER, "scipy.signal", "scipy.integrate", "scipy.stats", "drivers", "sessions"),
+    ),
 }
 
 
