@@ -5,13 +5,18 @@ open, at least 10 plot frames per second and 100 % of the samples recorded in th
 
 The console runs headless (Textual's test driver) in real time (``MonotonicClock``), so the
 figures include the thread worker, the message traffic and the plotext rendering, but not the
-terminal's own drawing.
+terminal's own drawing. The frame rate counts the frames drawn from the run's first sample to
+its end. Also shown: the full (generation-2) garbage collections during the run and the longest
+(each holds the GIL, stopping the sampling thread and the screen), and how late the samples were
+taken by the runner's own measure.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
+import math
 import subprocess
 import sys
 import tempfile
@@ -89,10 +94,34 @@ async def frame_rate(duration: float) -> None:
     from tdid_tui.app import make_app
     from tdid_tui.config import ConsoleSettings
     from tdid_tui.core.outcome import RunPlan
+    from tdid_tui.core.samples import SampleBuffer
+    from tdid_tui.screens.results import ResultsScreen
     from tdid_tui.screens.run import RunScreen
     from tdid_tui.widgets.signal_plot import SignalPlot
 
     frames: list[float] = []
+    # full (generation-2) collections and how long each held the GIL: the pauses that cost
+    # frames before the run froze the console's heap (tdid_tui.core.heap)
+    collections: list[tuple[float, float]] = []
+    collection_start = [0.0]
+
+    def on_collection(phase: str, info: dict[str, int]) -> None:
+        if info["generation"] != 2:
+            return
+        if phase == "start":
+            collection_start[0] = time.perf_counter()
+        else:
+            collections.append((collection_start[0], time.perf_counter() - collection_start[0]))
+
+    gc.callbacks.append(on_collection)
+    first_sample = [math.inf]
+    original_append = SampleBuffer.append
+
+    def noting_append(self: SampleBuffer, t: float, r: float, u: float, y: float) -> None:
+        first_sample[0] = min(first_sample[0], time.perf_counter())
+        original_append(self, t, r, u, y)
+
+    SampleBuffer.append = noting_append  # type: ignore[method-assign]
     original_render = SignalPlot.render
 
     def counting_render(self: SignalPlot) -> object:
@@ -122,19 +151,31 @@ async def frame_rate(duration: float) -> None:
             run_end = time.perf_counter()
             await app.workers.wait_for_complete()
             await pilot.pause()
+            # how late the samples were taken (the runner's own measure, real-time runs)
+            outcomes = [s.outcome for s in app.screen_stack if isinstance(s, ResultsScreen)]
+            lateness = outcomes[-1].run.lateness if outcomes else np.zeros(0)
     finally:
         SignalPlot.render = original_render  # type: ignore[method-assign]
+        gc.callbacks.remove(on_collection)
+        SampleBuffer.append = original_append  # type: ignore[method-assign]
         app.shutdown()
     with Session.open(session_path) as session:
         (record,) = session.experiments()
         recorded = record.samples
-    during = [f for f in frames if f <= run_end]
+    # the plots are drawn at mount, before the run's first sample: the rate is that of the
+    # frames drawn from the first sample to the run's end
+    during = [f for f in frames if first_sample[0] <= f <= run_end]
     span = during[-1] - during[0] if len(during) > 1 else float("nan")
     fps = (len(during) - 1) / span if span > 0 else float("nan")
+    pauses = [pause for start, pause in collections if during and during[0] < start <= run_end]
+    longest = f"{1e3 * max(pauses):.0f} ms" if pauses else "none"
     print(
         f"Run screen at 50 Hz for {duration:g} s: {fps:.1f} plot frames/s (target >= 10),"
         f" {recorded}/{plan.sample_count} samples recorded"
-        f" ({100.0 * recorded / plan.sample_count:.1f} %, target 100 %)"
+        f" ({100.0 * recorded / plan.sample_count:.1f} %, target 100 %);"
+        f" {len(pauses)} full collections during the run, longest {longest};"
+        f" samples late by at most {1e3 * float(np.max(lateness, initial=0.0)):.0f} ms"
+        f" (median {1e3 * float(np.median(lateness)) if lateness.size else 0.0:.1f} ms)"
     )
 
 

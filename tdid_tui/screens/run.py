@@ -20,6 +20,7 @@ from textual.worker import Worker, WorkerState
 
 from engine.errors import TdidValueError
 from tdid_tui.config import SPEED_CHOICES, speed_factor, speed_label
+from tdid_tui.core.heap import LIVE_RUN_HEAP, HeapHold
 from tdid_tui.core.outcome import RunOutcome, RunPlan, failure_state, failure_text
 from tdid_tui.core.preferences import Preferences
 from tdid_tui.core.running import RunService, sweep_position
@@ -66,6 +67,7 @@ class RunScreen(DrivingScreen[None]):
         self._plotted = -1
         self._latest: tuple[float, float, float, float] | None = None
         self._worker: Worker[RunOutcome] | None = None
+        self._heap_hold = HeapHold()
 
     def compose(self) -> ComposeResult:
         info = self.runs.info
@@ -82,6 +84,9 @@ class RunScreen(DrivingScreen[None]):
         self._show_speed()
         rate = max(1.0, min(self.preferences.settings.plot_rate, 30.0))
         self.set_interval(1.0 / rate, self.refresh_plots)
+        # While the plant is sampled, full collections walk only what the run allocates (their
+        # pauses stop the sampling thread and the plots alike); released when sampling ends.
+        self._heap_hold = LIVE_RUN_HEAP.hold()
         self._worker = self.run_plan()
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="experiment")
@@ -92,15 +97,21 @@ class RunScreen(DrivingScreen[None]):
             self.buffer.append(t, r, u, y)
             self.post_message(self.SampleTaken(t, r, u, y))
 
+        def on_run_end() -> None:
+            self.finished.set()
+            self._heap_hold.release()
+
         try:
-            return self.runs.run(self.plan, self.cancel, on_sample, on_run_end=self.finished.set)
+            return self.runs.run(self.plan, self.cancel, on_sample, on_run_end=on_run_end)
         finally:
             self.finished.set()
+            self._heap_hold.release()
 
     def on_unmount(self) -> None:
         # However the console ends (Ctrl+Q, an exit from the command palette, a signal), a run
         # still going is aborted, so the runner writes the safe input (and says what it confirmed).
         self.cancel.set()
+        self._heap_hold.release()
 
     # -- live view -----------------------------------------------------------------------------
     def on_run_screen_sample_taken(self, message: RunScreen.SampleTaken) -> None:

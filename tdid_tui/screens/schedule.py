@@ -37,6 +37,7 @@ from engine.plant import Clock, Plant
 from engine.tuning.presentation import ControllerUnits, written_settings
 from tdid_tui.core.confirmation import schedule_lines
 from tdid_tui.core.forms import methods_for_kind
+from tdid_tui.core.heap import LIVE_RUN_HEAP, HeapHold
 from tdid_tui.core.outcome import failure_text
 from tdid_tui.core.preferences import Preferences
 from tdid_tui.core.running import RunService
@@ -189,6 +190,8 @@ class ScheduleScreen(DrivingScreen[GainSchedule | None]):
         # Set whenever no worker drives the plant (before the first start, and once a
         # schedule's worker returned with the plant at its safe input): quitting waits on it.
         self.finished.set()
+        #: The heap frozen while a schedule samples its plant (see tdid_tui.core.heap).
+        self._heap_hold = HeapHold()
         self.schedule: GainSchedule | None = None
         self.errors: dict[str, str] = {}
         #: The form as last read.
@@ -494,6 +497,7 @@ class ScheduleScreen(DrivingScreen[GainSchedule | None]):
             total=len(request.points), progress=0
         )
         self._show_status()
+        self._heap_hold = LIVE_RUN_HEAP.hold()
         self._worker = self.run_schedule(request, self.cancel)
 
     @work(thread=True, exclusive=True, exit_on_error=False, group="schedule")
@@ -514,6 +518,7 @@ class ScheduleScreen(DrivingScreen[GainSchedule | None]):
             run = self.service.run(request, cancel, on_point=on_point, on_sample=on_sample)
         finally:
             self.finished.set()
+            self._heap_hold.release()
         if run.error is not None:
             raise run.error
         return run
@@ -619,6 +624,7 @@ class ScheduleScreen(DrivingScreen[GainSchedule | None]):
             # Cancelled before its thread ran (the screen left at once): nothing drives the plant.
             self.running = False
             self.finished.set()
+            self._heap_hold.release()
         elif event.state == WorkerState.ERROR:
             self.running = False
             error = event.worker.error
@@ -654,3 +660,4 @@ class ScheduleScreen(DrivingScreen[GainSchedule | None]):
 
     def on_unmount(self) -> None:
         self.cancel.set()
+        self._heap_hold.release()

@@ -10,6 +10,7 @@ about 1 % (K) and one sample period (τ, d), hence the tolerances below.
 from __future__ import annotations
 
 import asyncio
+import gc
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from engine.tuning import suggest
 from sessions import Session
 from tdid_tui.app import TdidApp
 from tdid_tui.core.forms import SAFETY_FIELDS, methods_for_kind, runnable_kind
+from tdid_tui.core.heap import LIVE_RUN_HEAP
 from tdid_tui.screens.compare import CompareScreen
 from tdid_tui.screens.help import HelpScreen
 from tdid_tui.screens.methods import MethodScreen
@@ -116,9 +118,12 @@ async def test_escape_aborts_mid_run_keeps_samples_and_restores_input(tmp_path: 
         await wait_gated(clock)
         await pilot.pause()
         assert isinstance(app.screen, RunScreen)
+        # while the plant is sampled the heap is frozen (short collections, tdid_tui.core.heap)
+        assert LIVE_RUN_HEAP.holds == 1 and gc.get_freeze_count() > 0
         await pilot.press("escape")
         await settle(pilot)
         assert isinstance(app.screen, ResultsScreen)
+        assert LIVE_RUN_HEAP.holds == 0 and gc.get_freeze_count() == 0
         outcome = app.screen.outcome
         assert outcome.run.status == "aborted"
         assert outcome.run.t.size == 60

@@ -20,6 +20,7 @@ window cut :class:`engine.gain_schedule.LevelWindow`.
 from __future__ import annotations
 
 import asyncio
+import gc
 import threading
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from engine.gain_schedule import GainSchedule, LevelWindow, local_tuning, plan_g
 from engine.plant import SimulatedClock
 from sessions import Session
 from tdid_tui.app import TdidApp
+from tdid_tui.core.heap import LIVE_RUN_HEAP
 from tdid_tui.core.running import rest_samples
 from tdid_tui.core.schedule import default_values, read_schedule_form
 from tdid_tui.screens.browser import BrowserScreen
@@ -289,11 +291,14 @@ async def test_escape_stops_after_the_current_level(tmp_path: Path) -> None:
         assert await asyncio.to_thread(clock.held.wait, 10.0)
         await pilot.pause()
         assert screen.running
+        # frozen while the schedule samples its plant, thawed when it ends (tdid_tui.core.heap)
+        assert LIVE_RUN_HEAP.holds == 1 and gc.get_freeze_count() > 0
         await pilot.press("escape")
         await pilot.pause()
         assert "Stopping after this level" in text_of(screen, "#schedule-status")
         clock.release.set()
         await finish(pilot)
+        assert LIVE_RUN_HEAP.holds == 0 and gc.get_freeze_count() == 0
         schedule = screen.schedule
         # The first level is done; the second's run was stopped: listed, but not a point done.
         assert schedule is not None and len(schedule.entries) + len(schedule.failures) == 1
