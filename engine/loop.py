@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from engine.controller import DiscretePID, PIDSettings
 from engine.models import DelayedModel
-from engine.simulation import SampledPlantModel, discretize
+from engine.simulation import SampledPlantModel, controller_canonical_form, discretize
 
 # scipy is imported inside the functions that use it (as in engine.simulation): importing this
 # module and the tuning metrics built on it (`tdid tune` for an ultimate point, which has no loop
@@ -361,32 +361,6 @@ class _RationalSteps:
     zoh: tuple[FloatArray, FloatArray]
 
 
-def _state_space(
-    num: FloatArray, den: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, float]:
-    """(A, B, C, D) of num/den in controller canonical form, the realisation
-    ``scipy.signal.tf2ss`` returns: A = scipy.linalg.companion(den) (first row −den[1:]/den[0],
-    ones below the diagonal), B = e1, C = num[1:] − num[0]·den[1:], D = num[0] with num padded to
-    den's length, both divided by den[0]. Built here so that the tuning loop needs no
-    scipy.signal (see :func:`recursive_filter`)."""
-    from scipy import linalg
-
-    denominator = np.trim_zeros(np.asarray(den, dtype=float), "f")
-    numerator = np.trim_zeros(np.asarray(num, dtype=float), "f")
-    if denominator.size == 0 or numerator.size > denominator.size:
-        raise ValueError("the rational part must be proper with a non-zero denominator")
-    numerator = np.concatenate((np.zeros(denominator.size - numerator.size), numerator))
-    numerator, denominator = numerator / denominator[0], denominator / denominator[0]
-    order = denominator.size - 1
-    if order == 0:
-        return np.zeros((1, 1)), np.zeros(1), np.zeros(1), float(numerator[0])
-    a_mat = np.asarray(linalg.companion(denominator), dtype=float)
-    b_vec = np.zeros(order)
-    b_vec[0] = 1.0
-    c_vec = numerator[1:] - numerator[0] * denominator[1:]
-    return a_mat, b_vec, c_vec, float(numerator[0])
-
-
 def _step_samples(
     a_mat: FloatArray, b_vec: FloatArray, outputs: FloatArray, h: float, count: int
 ) -> FloatArray:
@@ -426,7 +400,7 @@ def _rational_steps(num: tuple[float, ...], den: tuple[float, ...], h: float) ->
 
     numerator, denominator = np.array(num), np.array(den)
     n = np.trim_zeros(denominator, "f").size - 1
-    a_mat, b_vec, c_vec, d_term = _state_space(numerator, denominator)
+    a_mat, b_vec, c_vec, d_term = controller_canonical_form(numerator, denominator)
     # states [x; ∫y; ∫∫y], input u: y = C x + D u
     size = n + 2
     big = np.zeros((size, size))

@@ -175,9 +175,7 @@ def _single_real_section(
     sos = np.empty((1, 6))
     one = np.ones(1)
     for offset, (first, second) in ((0, roots[0]), (3, roots[1])):
-        sos[0, offset : offset + 3] = np.convolve(
-            np.convolve(one, [1.0, -first]), [1.0, -second]
-        )
+        sos[0, offset : offset + 3] = np.convolve(np.convolve(one, [1.0, -first]), [1.0, -second])
     sos[0, :3] *= gain
     return sos
 
@@ -213,9 +211,8 @@ def discretize(model: DelayedModel, h: float) -> DiscreteDelaySystem:
             key="d",
         )
     num, den = model.rational()
-    from scipy import signal
-
-    a_mat, b_mat, c_mat, d_mat = signal.tf2ss(num, den)
+    a_mat, b_vec, c_vec, direct = controller_canonical_form(num, den)
+    b_mat = b_vec[:, None]
     n = a_mat.shape[0]
     delay = model.dead_time
     m = math.floor(delay / h + 1e-12)
@@ -224,9 +221,7 @@ def discretize(model: DelayedModel, h: float) -> DiscreteDelaySystem:
         fraction = 0.0
     if n == 0:
         empty = np.zeros(0)
-        return DiscreteDelaySystem(
-            np.zeros((0, 0)), empty, empty, empty, float(d_mat[0, 0]), m, fraction, h
-        )
+        return DiscreteDelaySystem(np.zeros((0, 0)), empty, empty, empty, direct, m, fraction, h)
     phi, _ = _zoh(a_mat, b_mat, h)
     phi_rest, int_rest = _zoh(a_mat, b_mat, h - fraction)
     _, int_frac = _zoh(a_mat, b_mat, fraction)
@@ -236,12 +231,43 @@ def discretize(model: DelayedModel, h: float) -> DiscreteDelaySystem:
         phi=phi,
         gamma0=gamma0,
         gamma1=gamma1,
-        c=np.asarray(c_mat[0], dtype=float),
-        d=float(d_mat[0, 0]),
+        c=c_vec,
+        d=direct,
         whole_samples=m,
         fraction=fraction,
         h=h,
     )
+
+
+def controller_canonical_form(
+    num: FloatArray, den: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """(A, B, C, D) of num/den in controller canonical form, the realisation
+    ``scipy.signal.tf2ss`` returns: A = scipy.linalg.companion(den) (first row −den[1:]/den[0],
+    ones below the diagonal), B = e1, C = num[1:] − num[0]·den[1:], D = num[0] with num padded to
+    den's length, both divided by den[0]; a static gain is one state that nothing drives.
+
+    Built here, not by ``tf2ss``: the tuning loop then needs no scipy.signal (see
+    :func:`engine.loop.recursive_filter`), and a numerator is taken as it is: ``tf2ss`` drops
+    leading numerator coefficients below 1e-14 whatever the model's scale and warns about it on
+    stderr (a fit whose gain vanished printed that before the CLI's one line). B and C are
+    vectors (one input, one output)."""
+    from scipy import linalg
+
+    denominator = np.trim_zeros(np.asarray(den, dtype=float), "f")
+    numerator = np.trim_zeros(np.asarray(num, dtype=float), "f")
+    if denominator.size == 0 or numerator.size > denominator.size:
+        raise ValueError("the rational part must be proper with a non-zero denominator")
+    numerator = np.concatenate((np.zeros(denominator.size - numerator.size), numerator))
+    numerator, denominator = numerator / denominator[0], denominator / denominator[0]
+    order = denominator.size - 1
+    if order == 0:
+        return np.zeros((1, 1)), np.zeros(1), np.zeros(1), float(numerator[0])
+    a_mat = np.asarray(linalg.companion(denominator), dtype=float)
+    b_vec = np.zeros(order)
+    b_vec[0] = 1.0
+    c_vec = numerator[1:] - numerator[0] * denominator[1:]
+    return a_mat, b_vec, c_vec, float(numerator[0])
 
 
 def _zoh(a_mat: FloatArray, b_mat: FloatArray, tau: float) -> tuple[FloatArray, FloatArray]:
@@ -326,6 +352,7 @@ class SampledPlantModel:
         """u[k-1-j] after the latest :meth:`advance` (j = 0: the newest input)."""
         return float(self._history[(self._newest + j) % self._history.size])
 
+
 def simulate_at(model: DelayedModel, u: ArrayLike, t: ArrayLike) -> FloatArray:
     """Output of ``model`` at uneven sample times t[k] for an input u[k] held from t[k] to
     t[k+1] (a ZOH on the actual stamps), from rest; exact, like :func:`simulate`.
@@ -344,14 +371,13 @@ def simulate_at(model: DelayedModel, u: ArrayLike, t: ArrayLike) -> FloatArray:
     Returns:
         y at each t[k], same length as ``u``.
     """
-    from scipy import linalg, signal
+    from scipy import linalg
 
     times = np.asarray(t, dtype=float) - float(np.asarray(t, dtype=float)[0])
     inputs = np.asarray(u, dtype=float)
     n = times.size
     num, den = model.rational()
-    a_mat, b_mat, c_mat, d_mat = signal.tf2ss(num, den)
-    direct = float(d_mat[0, 0])
+    a_mat, b_vec, c_vec, direct = controller_canonical_form(num, den)
     delay = model.dead_time
     # Interval ends in time order: the plant's input changes at t[j] + d, the outputs are read
     # at t[k]; at a tie the change comes first (it acts on the feed-through only).
@@ -378,8 +404,8 @@ def simulate_at(model: DelayedModel, u: ArrayLike, t: ArrayLike) -> FloatArray:
     poles, vectors = linalg.eig(a_mat)
     distinct = np.linalg.cond(vectors) < 1e8
     if distinct:
-        b_modal = np.linalg.solve(vectors, b_mat[:, 0].astype(complex))
-        c_modal = c_mat[0].astype(complex) @ vectors
+        b_modal = np.linalg.solve(vectors, b_vec.astype(complex))
+        c_modal = c_vec.astype(complex) @ vectors
         exponent = np.outer(lengths, poles)
         decay = np.exp(exponent)
         small = np.abs(poles) < 1e-300
@@ -389,14 +415,14 @@ def simulate_at(model: DelayedModel, u: ArrayLike, t: ArrayLike) -> FloatArray:
         readings = states @ c_modal
         response = readings.real
     else:
-        response = _repeated_pole_response(a_mat, b_mat, c_mat[0], lengths, values)
+        response = _repeated_pole_response(a_mat, b_vec[:, None], c_vec, lengths, values)
     y[index[outputs]] = response[outputs] + direct * current_after[outputs]
     return np.asarray(y, dtype=float)
 
 
-def _linear_recurrence(exponent: NDArray[np.complex128], drive: NDArray[np.complex128]) -> NDArray[
-    np.complex128
-]:
+def _linear_recurrence(
+    exponent: NDArray[np.complex128], drive: NDArray[np.complex128]
+) -> NDArray[np.complex128]:
     """z[j] = e^{exponent[j]}·z[j−1] + drive[j] from z[−1] = 0, column by column, vectorised.
 
     With L[j] = Σ_{i≤j} exponent[i], z[j] = e^{L[j]}·Σ_{i≤j} e^{−L[i]}·drive[i]: two cumulative

@@ -15,8 +15,9 @@ import pytest
 from scipy import signal
 
 from engine.controller import PIDSettings
-from engine.loop import _state_space, continuous_loop, recursive_filter
+from engine.loop import continuous_loop, recursive_filter
 from engine.models import FOPDT, SOPDT
+from engine.simulation import controller_canonical_form
 
 
 def _sparse_loop_characteristic(delay: int) -> np.ndarray:
@@ -113,7 +114,7 @@ def test_a_real_tuning_loop_is_as_accurate_as_lfilter() -> None:
 @pytest.mark.filterwarnings("ignore::scipy.signal.BadCoefficients")  # tf2ss on a leading 0
 def test_state_space_is_tf2ss_realisation(num: list[float], den: list[float]) -> None:
     a_ref, b_ref, c_ref, d_ref = signal.tf2ss(num, den)
-    a_mat, b_vec, c_vec, d_term = _state_space(np.array(num), np.array(den))
+    a_mat, b_vec, c_vec, d_term = controller_canonical_form(np.array(num), np.array(den))
     assert np.array_equal(a_mat, a_ref)
     assert np.array_equal(b_vec, b_ref[:, 0])
     assert np.allclose(c_vec, c_ref[0], rtol=0.0, atol=1e-15)
@@ -124,5 +125,5 @@ def test_fopdt_loop_unchanged_by_realisation() -> None:
     """A FOPDT's rational part 1/(τs + 1): one state, the same as tf2ss gives."""
     num, den = FOPDT(K=1.5, tau=2.0, d=0.4).rational()
     a_ref, _, c_ref, _ = signal.tf2ss(num, den)
-    a_mat, _, c_vec, _ = _state_space(num, den)
+    a_mat, _, c_vec, _ = controller_canonical_form(num, den)
     assert np.array_equal(a_mat, a_ref) and np.allclose(c_vec, c_ref[0], atol=1e-15)
