@@ -5,10 +5,12 @@ and words; spec values the same, keys dropped or doubled, markup and control cha
 to a directory, a FIFO, a missing file, ``/dev/null``; flags dropped, doubled, unknown) and each
 is run in-process through :func:`tdid_tui.cli.main` with stdout and stderr captured. A case
 passes when the exit code is 0, 1 or 2, nothing was raised out of ``main``, stderr holds no
-traceback, an exit 2 gives exactly one stderr line, an exit 1 gives lines that all start with
-``tdid`` and the case ended within its timeout, or within a grace period after the Ctrl+C
-(SIGINT) sent at its timeout: a long legitimate run (``--duration 1e5``) or an emulator serving
-must stop on Ctrl+C like any other command; one that ignores it is a hang.
+traceback or Python warning (each case shows every warning, as a fresh shell would once, and
+pytest's own capture would hide), an exit 2 gives exactly one stderr line, an exit 1 gives
+lines that all start with ``tdid`` and the case ended within its timeout, or within a grace
+period after the Ctrl+C (SIGINT) sent at its timeout: a long legitimate run (``--duration
+1e5``) or an emulator serving must stop on Ctrl+C like any other command; one that ignores it
+is a hang.
 
 The test suite runs a bounded, seeded sample (``test_cli_fuzz.py``); ``make fuzz`` runs more:
 ``python tests/support/cli_fuzz.py --cases 3000 --seed 1``.
@@ -21,15 +23,18 @@ import contextlib
 import io
 import os
 import random
+import re
 import signal
 import sys
 import tempfile
 import traceback
+import warnings
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
+from typing import TextIO
 
 NUMBERS = ("0", "-1", "-0", "nan", "inf", "-inf", "1e308", "-1e308", "1e-308", "5e-324",
            "1e15", "1e5", "1e-9", "abc", "", "0x10", "1_0", " 3 ")  # fmt: skip
@@ -213,6 +218,22 @@ class Outcome:
     interrupted: bool = False  # still running at the timeout: sent Ctrl+C
 
 
+#: How Python prints a warning: ``path.py:LINE: SomeWarning: text``.
+PYTHON_WARNING = re.compile(r"\.py:\d+: \w*Warning: ")
+
+
+def _print_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
+    """Python's own warning format, to the (redirected) stderr of the case."""
+    sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
 def run_case(argv: list[str], ws: Workspace, timeout: float) -> Outcome:
     """Run ``tdid argv`` in-process and judge it."""
     from tdid_tui.cli import main
@@ -226,7 +247,14 @@ def run_case(argv: list[str], ws: Workspace, timeout: float) -> Outcome:
     previous = signal.signal(signal.SIGALRM, alarm)
     signal.setitimer(signal.ITIMER_REAL, min(0.5, timeout) if serving else timeout)
     try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        with (
+            contextlib.redirect_stdout(out),
+            contextlib.redirect_stderr(err),
+            warnings.catch_warnings(),
+        ):
+            # every warning printed to the case's stderr, as the operator's terminal gets it
+            warnings.simplefilter("always")
+            warnings.showwarning = _print_warning
             try:
                 code = main(argv)
             except SystemExit as exit_:  # argparse's --help
@@ -252,6 +280,8 @@ def run_case(argv: list[str], ws: Workspace, timeout: float) -> Outcome:
         outcome.problem, outcome.kind = "traceback", raised
     elif "Traceback" in outcome.stderr:
         outcome.problem, outcome.kind = "traceback", "traceback printed"
+    elif PYTHON_WARNING.search(outcome.stderr):
+        outcome.problem, outcome.kind = "warning", "a Python warning printed"
     elif code not in (0, 1, 2):
         outcome.problem, outcome.kind = "exit code", f"exit {code}"
     elif code == 2 and len(lines) != 1:

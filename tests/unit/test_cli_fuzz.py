@@ -7,9 +7,11 @@ Ctrl+C (sent at a 3-s timeout). ``make fuzz`` runs the same with more cases.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
-from tests.support.cli_fuzz import fuzz
+from tests.support.cli_fuzz import Workspace, fuzz, run_case
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -21,3 +23,26 @@ def test_mutated_command_lines_exit_cleanly(seed: int) -> None:
     assert not problems, "\n".join(
         f"{o.kind}: tdid {o.argv!r}\n{o.stderr[-2000:]}" for o in problems[:5]
     )
+
+
+def test_a_printed_library_warning_is_a_finding(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """The judge sees what an operator's terminal shows: a warning a library emits inside
+    ``main`` is printed to the case's stderr (pytest would otherwise capture it) and flagged,
+    even on exit 0; without one the same case passes."""
+    import warnings
+
+    from tdid_tui import cli
+
+    def noisy_main(argv: list[str]) -> int:
+        warnings.warn("Badly conditioned filter coefficients", UserWarning, stacklevel=1)
+        return 0
+
+    workspace = Workspace.make(tmp_path)
+    monkeypatch.setattr(cli, "main", noisy_main)
+    outcome = run_case(["methods"], workspace, timeout=3.0)
+    assert outcome.kind == "a Python warning printed"
+    assert "UserWarning: Badly conditioned" in outcome.stderr
+    monkeypatch.setattr(cli, "main", lambda argv: 0)
+    assert run_case(["methods"], workspace, timeout=3.0).problem is None
