@@ -312,8 +312,7 @@ def maximum_sensitivity(model: DelayedModel, settings: PIDSettings) -> float:
     loop = sampled_loop(model, settings, grid.sample_period)
     if not loop_stable(loop.characteristic):
         return math.inf
-    analysis = _FrequencyAnalysis(model, settings)
-    return analysis.maximum_sensitivity(analysis.negative_real_crossings())[0]
+    return _scalar_maximum_sensitivity(model, settings)
 
 
 def _root(function: Callable[[float], float], low: float, high: float) -> float:
@@ -464,6 +463,13 @@ def batch_maximum_sensitivity(model: DelayedModel, settings: Sequence[PIDSetting
     if delay > 0.0:
         top = np.minimum(top, np.maximum(last_frequency(DENSE_LOOP_GAIN), 60.0 / delay))
     band_top = float(np.clip(np.max(top), 10.0 * low, high))
+    if delay > 0.0 and 4.0 * band_top * delay > MAX_DENSE_POINTS:
+        # Past 25/d the grid steps 0.25/d (the delay's rotation): a band this wide (a lag far
+        # faster than the delay, d/τ ≫ 1, e.g. τ typed in s for ms) would need more points
+        # than any one loop's grid may have, and memory for all rows at once (τ = 1e-9 with
+        # d = 0.5 asked for 74 GiB). The scalar method bounds its grid and refines at the
+        # crossings, so each controller gets the figure :func:`maximum_sensitivity` gives.
+        return np.array([_scalar_maximum_sensitivity(model, s) for s in settings])
     dense = _dense_frequency_grid(low, band_top, delay)
     dense_w = np.exp(dense)
     sensitivity = 1.0 / np.abs(
@@ -491,7 +497,13 @@ def batch_maximum_sensitivity(model: DelayedModel, settings: Sequence[PIDSetting
     if np.any(beyond):
         largest = np.minimum(BOUND_ALLOWANCE * np.max(magnitude[:, beyond], axis=1), 1.0 - 1e-12)
         for index in np.nonzero(1.0 / (1.0 - largest) > peak)[0]:
-            analysis = _FrequencyAnalysis(model, settings[int(index)])
-            exact = analysis.maximum_sensitivity(analysis.negative_real_crossings())[0]
+            exact = _scalar_maximum_sensitivity(model, settings[int(index)])
             peak[index] = max(float(peak[index]), exact)
     return np.asarray(peak)
+
+
+def _scalar_maximum_sensitivity(model: DelayedModel, settings: PIDSettings) -> float:
+    """Ms of one stable loop by :class:`_FrequencyAnalysis` (its bounded grid, refined at the
+    crossings of the negative real axis)."""
+    analysis = _FrequencyAnalysis(model, settings)
+    return analysis.maximum_sensitivity(analysis.negative_real_crossings())[0]

@@ -433,3 +433,34 @@ def test_without_the_second_optimum_only_its_ratio_is_left_out() -> None:
     assert expected.pop("IAE_load_ratio_to_optimum_Ms2") is not None
     assert short[0].metrics == expected
     assert short[0].warnings == full[0].warnings
+
+
+def test_a_lag_far_faster_than_the_delay_keeps_the_batch_grid_bounded() -> None:
+    """τ = 1e-9 s with d = 0.5 s (d/τ = 5e8, what a τ typed in seconds for nanoseconds gives;
+    found by the CLI fuzzer): the batch's delay-resolving grid would have asked for 74 GiB and
+    ``tdid tune`` died of a MemoryError; τ = 1e-5 s took 49 s and 11 GB. Reference: the scalar
+    method (:func:`maximum_sensitivity`), which the batch now hands such a band to, so the
+    figures are equal; the batch's peak memory stays far below one such grid (tracemalloc sees
+    numpy's allocations)."""
+    import tracemalloc
+
+    from engine.tuning import suggest
+
+    model = FOPDT(K=2.0, tau=1e-9, d=0.5)
+    settings = [s.settings for s in suggest(model)][:8]
+    stable = [
+        s
+        for s in settings
+        if loop_stable(sampled_loop(model, s, loop_grid(model).sample_period).characteristic)
+    ]
+    assert stable
+    tracemalloc.start()
+    try:
+        batch = batch_maximum_sensitivity(model, stable)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 200e6
+    for controller, value in zip(stable, batch, strict=True):
+        assert math.isfinite(value)
+        assert value == maximum_sensitivity(model, controller)
