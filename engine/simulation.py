@@ -326,9 +326,12 @@ class SampledPlantModel:
         self._step = 0
 
     def output(self) -> float:
-        """y[k] at the current sample."""
+        """y[k] at the current sample (±inf or nan once an absurd input overflowed the state:
+        IEEE arithmetic, without numpy's warning, because the runner refuses a non-finite
+        output and says so in its one line)."""
         system = self.system
-        value = float(system.c @ self._state) if system.order else 0.0
+        with np.errstate(over="ignore", invalid="ignore"):
+            value = float(system.c @ self._state) if system.order else 0.0
         if system.d != 0.0:
             # history[0] is u[k-1]: u(kh - d) is u[k - q], q = feed-through delay, q >= 1 used.
             q = max(system.feedthrough_delay, 1)
@@ -341,11 +344,12 @@ class SampledPlantModel:
         self._history[self._newest] = u
         m = self.system.whole_samples
         if self.system.order:
-            self._state = (
-                self.system.phi @ self._state
-                + self.system.gamma0 * self._past(m)
-                + self.system.gamma1 * self._past(m + 1)
-            )
+            with np.errstate(over="ignore", invalid="ignore"):  # see output()
+                self._state = (
+                    self.system.phi @ self._state
+                    + self.system.gamma0 * self._past(m)
+                    + self.system.gamma1 * self._past(m + 1)
+                )
         self._step += 1
 
     def _past(self, j: int) -> float:

@@ -60,3 +60,19 @@ def test_a_small_scale_numerator_is_kept_whole_and_quietly() -> None:
             np.array([1e-15, 3e-15]), np.array([1.0, 2.0, 1.0])
         )
     assert list(c_vec) == [1e-15, 3e-15] and d_term == 0.0
+
+
+@pytest.mark.integration
+def test_an_overflowing_simulated_plant_ends_in_one_line(tmp_path: Path) -> None:
+    """A schedule level of −1e308 on a simulated FOPDT without a lower input limit (found by the
+    CLI fuzzer): the state overflows to −inf, which the runner refuses ("the plant output is not
+    a number"); numpy's overflow warning came first. ``-W always``: every warning is shown."""
+    result = subprocess.run(
+        [sys.executable, "-W", "always", "-m", "tdid_tui.cli", "schedule",
+         "--plant", "fopdt:K=2,tau=1,d=0.5,umax=10", "--levels", "3 -1e308", "--step", "1",
+         "--settle", "5", "--record", "5", "--dt", "0.1", "--fast", "--json",
+         "--session", str(tmp_path / "s.tdid")],
+        cwd=ROOT, capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert result.stderr.count("\n") == 1, result.stderr
+    assert "the plant output is not a number" in result.stderr
