@@ -185,7 +185,9 @@ def run_experiment(
     count = math.floor(duration / sample_period + 1e-9) + 1
     # A longer run than --max-duration allows is cut by a trip at the last allowed sample.
     allowed = count
-    if safety.max_duration is not None:
+    # compared as floats first: 1e308 s over a sample period is more samples than a float
+    # holds (inf), and such a limit allows the whole run
+    if safety.max_duration is not None and safety.max_duration / sample_period < count:
         allowed = min(count, math.floor(safety.max_duration / sample_period + 1e-9) + 1)
     max_lateness = (
         safety.max_lateness if safety.max_lateness is not None else 2.0 * sample_period + 0.25

@@ -294,6 +294,19 @@ def test_max_duration_at_least_the_run_changes_nothing() -> None:
     assert result.status == "completed" and result.t.size == 21
 
 
+@pytest.mark.parametrize("max_duration", [1e308, 2.0 + 1e-12])
+def test_a_huge_max_duration_changes_nothing(max_duration: float) -> None:
+    """1e308 s over 0.1-s samples is more samples than a float counts (found by the CLI fuzzer:
+    an OverflowError out of tdid run before the run began); it allows the whole run."""
+    plant = plant_from_spec("fopdt")
+    plant.open(0.1)
+    result = run_experiment(
+        plant, experiment_from_spec("step"), duration=2.0, sample_period=0.1,
+        safety=SafetyLimits(max_duration=max_duration),
+    )  # fmt: skip
+    assert result.status == "completed" and result.t.size == 21
+
+
 # -- watchdog declarations ----------------------------------------------------------------------
 def test_which_plants_warn_that_nothing_guards_them() -> None:
     assert unguarded_warning(plant_from_spec("pt326").info) is None  # simulated
