@@ -41,6 +41,15 @@ FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
 
+#: Samples per banded solve of :func:`recursive_filter`: its band is (order + 1) × this, so
+#: memory stays bounded however long the response (a horizon doubled to 320 000 samples).
+FILTER_BLOCK = 8192
+#: Denominator orders above this are filtered by ``lfilter`` (a long whole-sample delay of the
+#: experiments' discrete loop): the band would be large, and those callers import scipy.signal
+#: anyway. The tuning loops stay below it (at most 100 samples per dead time).
+MAX_BANDED_ORDER = 512
+
+
 def recursive_filter(
     numerator: FloatArray, denominator: FloatArray, values: FloatArray
 ) -> FloatArray:
@@ -49,14 +58,13 @@ def recursive_filter(
     The output y of the filter B/A is the solution of T_A·y = B·x, T_A the lower-triangular
     banded Toeplitz matrix of A's coefficients, solved by LAPACK's triangular band solver
     (``dtbtrs``, scipy.linalg.lapack): the same forward recursion, agreeing with ``lfilter`` to
-    rounding (< 1e-13 relative on the tuning loops). Why not ``lfilter``: importing
-    scipy.signal costs ~0.6 s of a cold ``tdid tune`` that needs nothing else from it, while
-    scipy.linalg is imported anyway by the scipy.optimize the tuning metrics use. Only the
-    non-zero coefficients of A are written into the band (a loop's P is sparse: its delay
-    leaves a run of zeros), so it costs about what ``lfilter`` does.
+    rounding. Why not ``lfilter``: importing scipy.signal costs ~0.6 s of a cold ``tdid tune``
+    that needs nothing else from it, while scipy.linalg comes anyway with the scipy.optimize the
+    tuning metrics use. Only A's non-zero coefficients are written into the band (a loop's P is
+    sparse: its delay leaves a run of zeros). The samples are solved in blocks of
+    :data:`FILTER_BLOCK`; a block's first rows take the previous block's last outputs through
+    A's tail (a short convolution), so the blocks make one recursion.
     """
-    from scipy.linalg import lapack
-
     x = np.asarray(values, dtype=float)
     a = np.trim_zeros(np.asarray(denominator, dtype=float), "b")
     if a.size == 0 or a[0] == 0.0:
@@ -64,15 +72,34 @@ def recursive_filter(
     count = x.size
     if count == 0:
         return np.zeros(0)
-    forced = np.convolve(np.asarray(numerator, dtype=float), x)[:count] / a[0]
+    b = np.asarray(numerator, dtype=float)
+    order = a.size - 1
+    if order > MAX_BANDED_ORDER:
+        from scipy import signal
+
+        return np.asarray(signal.lfilter(b, a, x), dtype=float)
+    from scipy.linalg import lapack
+
+    forced = np.convolve(b, x)[:count] / a[0]
     a = a / a[0]
-    band = np.zeros((a.size, count), order="F")
+    width = min(count, FILTER_BLOCK)
+    band = np.zeros((a.size, width), order="F")
     nonzero = np.flatnonzero(a)
     band[nonzero, :] = a[nonzero, None]
-    solution, info = lapack.dtbtrs(band, forced, uplo="L", overwrite_b=1)
-    if info != 0:
-        raise ValueError(f"LAPACK dtbtrs failed (info {info})")
-    return np.asarray(solution, dtype=float).reshape(count)
+    output = np.empty(count)
+    for start in range(0, count, width):
+        stop = min(start + width, count)
+        rhs = forced[start:stop].copy()
+        if start and order:
+            # rows start..start+order−1 also see y[start−order..start−1]: Σ_{i>j} a_i·y[k−i]
+            previous = output[start - order : start]
+            carried = np.convolve(previous, a)[order : order + min(order, stop - start)]
+            rhs[: carried.size] -= carried
+        solution, info = lapack.dtbtrs(band[:, : stop - start], rhs, uplo="L", overwrite_b=1)
+        if info != 0:
+            raise ValueError(f"LAPACK dtbtrs failed (info {info})")
+        output[start:stop] = np.asarray(solution, dtype=float).reshape(stop - start)
+    return output
 
 
 def padd(first: FloatArray, second: FloatArray) -> FloatArray:

@@ -15,7 +15,7 @@ import pytest
 from scipy import signal
 
 from engine.controller import PIDSettings
-from engine.loop import continuous_loop, recursive_filter
+from engine.loop import FILTER_BLOCK, MAX_BANDED_ORDER, continuous_loop, recursive_filter
 from engine.models import FOPDT, SOPDT
 from engine.simulation import controller_canonical_form
 
@@ -28,15 +28,45 @@ def _sparse_loop_characteristic(delay: int) -> np.ndarray:
     return p
 
 
-@pytest.mark.parametrize("delay", [1, 3, 50, 300])
-def test_sparse_loop_filter_matches_lfilter(delay: int) -> None:
+@pytest.mark.parametrize(
+    ("delay", "samples"),
+    [
+        (1, 4000),
+        (3, 3 * FILTER_BLOCK + 17),  # across block boundaries, the short tail block too
+        (50, 4000),
+        (100, 2 * FILTER_BLOCK + 1),
+        (300, 4000),
+        (MAX_BANDED_ORDER + 10, 3000),  # past the banded orders: lfilter itself
+    ],
+)
+def test_sparse_loop_filter_matches_lfilter(delay: int, samples: int) -> None:
     p = _sparse_loop_characteristic(delay)
     b = np.zeros(delay + 2)
     b[delay], b[delay + 1] = 0.01, 0.005
-    step = np.ones(4000)
-    reference = signal.lfilter(b, p, step)
-    ours = recursive_filter(b, p, step)
+    values = np.random.default_rng(delay).standard_normal(samples)
+    reference = signal.lfilter(b, p, values)
+    ours = recursive_filter(b, p, values)
     assert np.max(np.abs(ours - reference)) <= 1e-12 * np.max(np.abs(reference))
+
+
+def test_a_long_response_solves_in_bounded_memory() -> None:
+    """The longest tuning horizon (20 000 samples doubled to 16 times) at the most samples per
+    dead time (100): one band over all of it would be 107 × 320 000 doubles, 274 MB; solved in
+    blocks it is 107 × FILTER_BLOCK (7 MB). Bound 40 MB: the band plus the few arrays of the
+    response's own length (2.6 MB each)."""
+    import tracemalloc
+
+    p = _sparse_loop_characteristic(104)
+    b = np.zeros(106)
+    b[104] = 0.01
+    step = np.ones(320_000)
+    tracemalloc.start()
+    try:
+        recursive_filter(b, p, step)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 40e6
 
 
 def test_leading_coefficient_and_trailing_zeros_are_normalised() -> None:
