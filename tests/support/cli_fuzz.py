@@ -240,7 +240,8 @@ def run_case(argv: list[str], ws: Workspace, timeout: float) -> Outcome:
 
     (ws.root / "out").mkdir(exist_ok=True)
     out, err = io.StringIO(), io.StringIO()
-    serving = argv[:1] == ["emulate"]
+    # an emulator serves until Ctrl+C; mutations may put global options before its name
+    serving = "emulate" in argv
     code: int | None = None
     raised: str | None = None
     alarm = _Alarm()

@@ -46,3 +46,31 @@ def test_a_printed_library_warning_is_a_finding(
     assert "UserWarning: Badly conditioned" in outcome.stderr
     monkeypatch.setattr(cli, "main", lambda argv: 0)
     assert run_case(["methods"], workspace, timeout=3.0).problem is None
+
+
+def test_an_emulator_after_global_options_is_judged_as_serving(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """``tdid --session X emulate tclab --link FIFO --link nan`` serves on ``nan`` until Ctrl+C
+    (the last --link wins), as an emulator should: not a command blocked on the FIFO (a false
+    finding of the judge, seed 5, which only looked for ``emulate`` first)."""
+    import signal
+    import time
+
+    from tdid_tui import cli
+
+    def serving_main(argv: list[str]) -> int:
+        # serves until the fuzzer's Ctrl+C (SIGINT), then stops cleanly, like an emulator
+        deadline = time.monotonic() + 10.0
+        try:
+            while time.monotonic() < deadline:
+                signal.pause()
+        except KeyboardInterrupt:
+            return 0
+        return 1
+
+    workspace = Workspace.make(tmp_path)
+    monkeypatch.setattr(cli, "main", serving_main)
+    argv = ["--session", "x", "emulate", "tclab", "--link", str(workspace.fifo), "--link", "nan"]
+    outcome = run_case(argv, workspace, timeout=3.0)
+    assert outcome.interrupted and outcome.problem is None
