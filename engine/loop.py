@@ -58,12 +58,13 @@ def recursive_filter(
     The output y of the filter B/A is the solution of T_A·y = B·x, T_A the lower-triangular
     banded Toeplitz matrix of A's coefficients, solved by LAPACK's triangular band solver
     (``dtbtrs``, scipy.linalg.lapack): the same forward recursion, agreeing with ``lfilter`` to
-    rounding. Why not ``lfilter``: importing scipy.signal costs ~0.6 s of a cold ``tdid tune``
-    that needs nothing else from it, while scipy.linalg comes anyway with the scipy.optimize the
-    tuning metrics use. Only A's non-zero coefficients are written into the band (a loop's P is
-    sparse: its delay leaves a run of zeros). The samples are solved in blocks of
-    :data:`FILTER_BLOCK`; a block's first rows take the previous block's last outputs through
-    A's tail (a short convolution), so the blocks make one recursion.
+    rounding. Why not ``lfilter``: importing scipy.signal is a large part of a cold ``tdid tune``
+    (benchmarks/bench_cli_startup.py), which needs nothing else from it, while scipy.linalg
+    comes anyway with the scipy.optimize the tuning metrics use. Only A's non-zero coefficients
+    are written into the band (a loop's P is sparse: its delay leaves a run of zeros). The
+    samples are solved in blocks of :data:`FILTER_BLOCK`; a block's first rows take the previous
+    block's last outputs through A's tail (a short convolution), so the blocks make one
+    recursion.
     """
     x = np.asarray(values, dtype=float)
     a = np.trim_zeros(np.asarray(denominator, dtype=float), "b")

@@ -438,7 +438,7 @@ def test_without_the_second_optimum_only_its_ratio_is_left_out() -> None:
 def test_a_lag_far_faster_than_the_delay_keeps_the_batch_grid_bounded() -> None:
     """τ = 1e-9 s with d = 0.5 s (d/τ = 5e8, what a τ typed in seconds for nanoseconds gives;
     found by the CLI fuzzer): the batch's delay-resolving grid would have asked for 74 GiB and
-    ``tdid tune`` died of a MemoryError; τ = 1e-5 s took 49 s and 11 GB. Reference: the scalar
+    ``tdid tune`` died of a MemoryError; τ = 1e-5 s took 11 GB. Reference: the scalar
     method (:func:`maximum_sensitivity`), which the batch now hands such a band to, so the
     figures are equal; the batch's peak memory stays far below one such grid (tracemalloc sees
     numpy's allocations)."""
