@@ -32,7 +32,12 @@ from numpy.typing import NDArray
 
 from engine.controller import DiscretePID, PIDSettings
 from engine.models import DelayedModel
-from engine.simulation import SampledPlantModel, controller_canonical_form, discretize
+from engine.simulation import (
+    SampledPlantModel,
+    controller_canonical_form,
+    discretize,
+    zoh_pair,
+)
 
 # scipy is imported inside the functions that use it (as in engine.simulation): importing this
 # module and the tuning metrics built on it (`tdid tune` for an ultimate point, which has no loop
@@ -393,15 +398,8 @@ def _step_samples(
     a_mat: FloatArray, b_vec: FloatArray, outputs: FloatArray, h: float, count: int
 ) -> FloatArray:
     """Rows of ``outputs`` @ x[k] for a unit step input from rest, k = 0..count−1 (exact ZOH)."""
-    from scipy import linalg
-
-    n = a_mat.shape[0]
-    augmented = np.zeros((n + 1, n + 1))
-    augmented[:n, :n] = a_mat
-    augmented[:n, n] = b_vec
-    exponential = linalg.expm(augmented * h)
-    phi, gamma = exponential[:n, :n], exponential[:n, n]
-    state = np.zeros(n)
+    phi, gamma = zoh_pair(a_mat, b_vec, h)
+    state = np.zeros(a_mat.shape[0])
     samples = np.empty((count, outputs.shape[0]))
     for k in range(count):
         samples[k] = outputs @ state
@@ -424,8 +422,6 @@ def _poles_polynomial(den: FloatArray, h: float) -> FloatArray:
 @lru_cache(maxsize=512)
 def _rational_steps(num: tuple[float, ...], den: tuple[float, ...], h: float) -> _RationalSteps:
     """Cached per rational part and h: the optimiser and the model-error corners share them."""
-    from scipy import linalg
-
     numerator, denominator = np.array(num), np.array(den)
     n = np.trim_zeros(denominator, "f").size - 1
     a_mat, b_vec, c_vec, d_term = controller_canonical_form(numerator, denominator)
@@ -451,11 +447,8 @@ def _rational_steps(num: tuple[float, ...], den: tuple[float, ...], h: float) ->
     z2 = _numerator(_times(a, one_minus_q, one_minus_q), steps[:, 2], n + 2)
     for array in (a, z0, z1, z2):
         array.flags.writeable = False  # cached: shared by every caller
-    augmented = np.zeros((n + 1, n + 1))
-    augmented[:n, :n] = a_mat
-    augmented[:n, n] = b_vec
-    exponential = linalg.expm(augmented * h)
-    zoh = (exponential[:n, :n], exponential[:n, n])
+    # the first n states (a static gain's realisation has one undriven state, n = 0 here)
+    zoh = zoh_pair(a_mat[:n, :n], b_vec[:n], h)
     return _RationalSteps(a, z0, z1, z2, (a_mat, b_vec, c_vec, d_term), zoh)
 
 

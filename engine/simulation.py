@@ -211,20 +211,16 @@ def discretize(model: DelayedModel, h: float) -> DiscreteDelaySystem:
             key="d",
         )
     num, den = model.rational()
+    # at least one state: a static gain is one state that nothing drives
     a_mat, b_vec, c_vec, direct = controller_canonical_form(num, den)
-    b_mat = b_vec[:, None]
-    n = a_mat.shape[0]
     delay = model.dead_time
     m = math.floor(delay / h + 1e-12)
     fraction = delay - m * h
     if fraction < 1e-12 * h:
         fraction = 0.0
-    if n == 0:
-        empty = np.zeros(0)
-        return DiscreteDelaySystem(np.zeros((0, 0)), empty, empty, empty, direct, m, fraction, h)
-    phi, _ = _zoh(a_mat, b_mat, h)
-    phi_rest, int_rest = _zoh(a_mat, b_mat, h - fraction)
-    _, int_frac = _zoh(a_mat, b_mat, fraction)
+    phi, _ = zoh_pair(a_mat, b_vec, h)
+    phi_rest, int_rest = zoh_pair(a_mat, b_vec, h - fraction)
+    _, int_frac = zoh_pair(a_mat, b_vec, fraction)
     gamma0 = int_rest
     gamma1 = phi_rest @ int_frac
     return DiscreteDelaySystem(
@@ -270,12 +266,13 @@ def controller_canonical_form(
     return a_mat, b_vec, c_vec, float(numerator[0])
 
 
-def _zoh(a_mat: FloatArray, b_mat: FloatArray, tau: float) -> tuple[FloatArray, FloatArray]:
-    """(e^{Aτ}, ∫_0^τ e^{As} ds B) from one exponential of the augmented matrix."""
+def zoh_pair(a_mat: FloatArray, b_vec: FloatArray, tau: float) -> tuple[FloatArray, FloatArray]:
+    """(e^{Aτ}, ∫_0^τ e^{As} ds·B) for one input, from one exponential of the augmented matrix
+    [[A, B], [0, 0]]: the exact ZOH over τ."""
     n = a_mat.shape[0]
     augmented = np.zeros((n + 1, n + 1))
     augmented[:n, :n] = a_mat
-    augmented[:n, n:] = b_mat
+    augmented[:n, n] = b_vec
     from scipy import linalg
 
     exponential = linalg.expm(augmented * tau)
@@ -419,7 +416,7 @@ def simulate_at(model: DelayedModel, u: ArrayLike, t: ArrayLike) -> FloatArray:
         readings = states @ c_modal
         response = readings.real
     else:
-        response = _repeated_pole_response(a_mat, b_vec[:, None], c_vec, lengths, values)
+        response = _repeated_pole_response(a_mat, b_vec, c_vec, lengths, values)
     y[index[outputs]] = response[outputs] + direct * current_after[outputs]
     return np.asarray(y, dtype=float)
 
@@ -451,7 +448,7 @@ def _linear_recurrence(
 
 
 def _repeated_pole_response(
-    a_mat: FloatArray, b_mat: FloatArray, c_row: FloatArray, lengths: FloatArray, values: FloatArray
+    a_mat: FloatArray, b_vec: FloatArray, c_row: FloatArray, lengths: FloatArray, values: FloatArray
 ) -> FloatArray:
     """C·x after each interval for a state matrix without a modal form (a repeated pole).
 
@@ -470,10 +467,9 @@ def _repeated_pole_response(
         else:
             first, second = lengths, 0.5 * lengths**2
         phis = decay[:, None, None] * (np.eye(2) + lengths[:, None, None] * nilpotent)
-        b_vec = b_mat[:, 0]
         integrals = first[:, None] * b_vec + second[:, None] * (nilpotent @ b_vec)
     else:
-        pairs = [_zoh(a_mat, b_mat, float(length)) for length in lengths]
+        pairs = [zoh_pair(a_mat, b_vec, float(length)) for length in lengths]
         phis = np.array([phi for phi, _ in pairs])
         integrals = np.array([integral for _, integral in pairs])
     driven = integrals * values[:, None]
