@@ -23,6 +23,16 @@ ROOT = Path(__file__).resolve().parents[2]
 SWEEP = "sweep:amplitude=0.25,omegas=0.2 1 3,offset=0,cycles=3,settle=1"
 
 
+def tdid_in_a_shell(
+    *arguments: str, python_options: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess[str]:
+    """``tdid ARGUMENTS`` in a fresh interpreter, its stdout and stderr as text."""
+    return subprocess.run(
+        [sys.executable, *python_options, "-m", "tdid_tui.cli", *arguments],
+        cwd=ROOT, capture_output=True, text=True, check=False,
+    )  # fmt: skip
+
+
 @pytest.mark.integration
 def test_a_refused_fit_prints_one_line_and_no_library_warning(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -37,11 +47,8 @@ def test_a_refused_fit_prints_one_line_and_no_library_warning(
     table[:, columns.index("y")] = 0.3  # the output never moved
     flat = tmp_path / "flat.csv"
     np.savetxt(flat, table, delimiter=",", header=header, comments="", fmt="%.10g")
-    result = subprocess.run(
-        [sys.executable, "-m", "tdid_tui.cli", "identify", "--method", "freq-fopdt",
-         "--csv", str(flat), "--experiment", SWEEP],
-        cwd=ROOT, capture_output=True, text=True, check=False,
-    )  # fmt: skip
+    result = tdid_in_a_shell("identify", "--method", "freq-fopdt", "--csv", str(flat),
+                             "--experiment", SWEEP)  # fmt: skip
     assert result.returncode == 2
     assert result.stderr.count("\n") == 1, result.stderr
     assert "fits the record worse than the record's mean" in result.stderr
@@ -67,12 +74,10 @@ def test_an_overflowing_simulated_plant_ends_in_one_line(tmp_path: Path) -> None
     """A schedule level of −1e308 on a simulated FOPDT without a lower input limit (found by the
     CLI fuzzer): the state overflows to −inf, which the runner refuses ("the plant output is not
     a number"); numpy's overflow warning came first. ``-W always``: every warning is shown."""
-    result = subprocess.run(
-        [sys.executable, "-W", "always", "-m", "tdid_tui.cli", "schedule",
-         "--plant", "fopdt:K=2,tau=1,d=0.5,umax=10", "--levels", "3 -1e308", "--step", "1",
-         "--settle", "5", "--record", "5", "--dt", "0.1", "--fast", "--json",
-         "--session", str(tmp_path / "s.tdid")],
-        cwd=ROOT, capture_output=True, text=True, check=False,
+    result = tdid_in_a_shell(
+        "schedule", "--plant", "fopdt:K=2,tau=1,d=0.5,umax=10", "--levels", "3 -1e308",
+        "--step", "1", "--settle", "5", "--record", "5", "--dt", "0.1", "--fast", "--json",
+        "--session", str(tmp_path / "s.tdid"), python_options=("-W", "always"),
     )  # fmt: skip
     assert result.stderr.count("\n") == 1, result.stderr
     assert "the plant output is not a number" in result.stderr
