@@ -56,7 +56,10 @@ MAX_BANDED_ORDER = 512
 
 
 def recursive_filter(
-    numerator: FloatArray, denominator: FloatArray, values: FloatArray
+    numerator: FloatArray,
+    denominator: FloatArray,
+    values: FloatArray,
+    known: FloatArray | None = None,
 ) -> FloatArray:
     """``scipy.signal.lfilter(numerator, denominator, values)`` from rest, for 1-D ``values``.
 
@@ -69,7 +72,9 @@ def recursive_filter(
     are written into the band (a loop's P is sparse: its delay leaves a run of zeros). The
     samples are solved in blocks of :data:`FILTER_BLOCK`; a block's first rows take the previous
     block's last outputs through A's tail (a short convolution), so the blocks make one
-    recursion.
+    recursion. ``known``, the outputs of the same filter for the first samples of ``values``,
+    continues that recursion from where it stopped (a horizon extended), as ``lfilter``'s
+    ``zi`` would.
     """
     x = np.asarray(values, dtype=float)
     a = np.trim_zeros(np.asarray(denominator, dtype=float), "b")
@@ -80,6 +85,7 @@ def recursive_filter(
         return np.zeros(0)
     b = np.asarray(numerator, dtype=float)
     order = a.size - 1
+    done = 0 if known is None else min(known.size, count)
     if order > MAX_BANDED_ORDER:
         from scipy import signal
 
@@ -88,17 +94,20 @@ def recursive_filter(
 
     forced = np.convolve(b, x)[:count] / a[0]
     a = a / a[0]
-    width = min(count, FILTER_BLOCK)
+    width = max(min(count - done, FILTER_BLOCK), 1)
     band = np.zeros((a.size, width), order="F")
     nonzero = np.flatnonzero(a)
     band[nonzero, :] = a[nonzero, None]
     output = np.empty(count)
-    for start in range(0, count, width):
+    if known is not None:
+        output[:done] = known[:done]
+    for start in range(done, count, width):
         stop = min(start + width, count)
         rhs = forced[start:stop].copy()
         if start and order:
             # rows start..start+order−1 also see y[start−order..start−1]: Σ_{i>j} a_i·y[k−i]
-            previous = output[start - order : start]
+            previous = output[max(start - order, 0) : start]
+            previous = np.concatenate((np.zeros(order - previous.size), previous))
             carried = np.convolve(previous, a)[order : order + min(order, stop - start)]
             rhs[: carried.size] -= carried
         solution, info = lapack.dtbtrs(band[:, : stop - start], rhs, uplo="L", overwrite_b=1)

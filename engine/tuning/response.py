@@ -201,8 +201,9 @@ def step_responses(
 ) -> StepResponses:
     """Simulate the wanted unit-step responses, extending the horizon until they settle.
 
-    One recursive filter gives w = (B/P)·step (see :class:`SampledLoop`); a longer horizon
-    filters the longer step again from rest (the doublings cost at most as much as the last).
+    One recursive filter gives w = (B/P)·step (see :class:`SampledLoop`); the horizon is
+    doubled by continuing that filter from the samples already filtered, so an extension costs
+    only the new samples.
 
     Args:
         loop: the sampled loop.
@@ -211,8 +212,9 @@ def step_responses(
         responses: which of ``setpoint`` and ``load`` to report.
     """
     count = samples
+    w = np.zeros(0)
     while True:
-        w = recursive_filter(loop.forcing, loop.characteristic, np.ones(count))
+        w = recursive_filter(loop.forcing, loop.characteristic, np.ones(count), known=w)
         settled = True
         if "setpoint" in responses:
             y_r = _fir(loop.setpoint_filter, w)

@@ -49,6 +49,20 @@ def test_sparse_loop_filter_matches_lfilter(delay: int, samples: int) -> None:
     assert np.max(np.abs(ours - reference)) <= 1e-12 * np.max(np.abs(reference))
 
 
+@pytest.mark.parametrize(("delay", "done"), [(50, 2000), (50, 20), (3, FILTER_BLOCK + 5)])
+def test_a_continued_filter_equals_one_filter_over_all(delay: int, done: int) -> None:
+    """A horizon extended from the outputs already filtered (``known``), as lfilter's ``zi``
+    did: the same as filtering all samples at once, also when fewer samples are known than the
+    filter's order (20 < 53) and when the known part ends inside a block."""
+    p = _sparse_loop_characteristic(delay)
+    b = np.zeros(delay + 2)
+    b[delay], b[delay + 1] = 0.01, 0.005
+    step = np.ones(3 * FILTER_BLOCK)
+    reference = signal.lfilter(b, p, step)
+    continued = recursive_filter(b, p, step, known=recursive_filter(b, p, step[:done]))
+    assert np.max(np.abs(continued - reference)) <= 1e-12 * np.max(np.abs(reference))
+
+
 def test_a_long_response_solves_in_bounded_memory() -> None:
     """The longest tuning horizon (20 000 samples doubled to 16 times) at the most samples per
     dead time (100): one band over all of it would be 107 × 320 000 doubles, 274 MB; solved in
